@@ -50,10 +50,10 @@ def _peak_memory() -> str:
     return f"{resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**10:.0f} MiB (process max RSS)"
 
 
-def make_inputs(plant_kind: str, batch: int, dtype, samples: int, steps: int):
+def make_inputs(plant_kind: str, batch: int, dtype, samples: int, steps: int, physics_dt: float = 0.002):
     cfg = cfgmod.from_dict(
         dict(
-            plant=dict(kind=plant_kind),
+            plant=dict(kind=plant_kind, physics_dt=physics_dt),
             estimator=dict(samples_per_edge=samples),
             stop=dict(d_px=0.0, theta_deg=0.0, max_steps=steps),
         )
@@ -65,8 +65,8 @@ def make_inputs(plant_kind: str, batch: int, dtype, samples: int, steps: int):
     return plant, scene, trials, cfgmod.build_loop_config(cfg)
 
 
-def bench_jvs(plant_kind, batch, dtype, samples, steps, repeats):
-    plant, scene, trials, lcfg = make_inputs(plant_kind, batch, dtype, samples, steps)
+def bench_jvs(plant_kind, batch, dtype, samples, steps, repeats, physics_dt=0.002):
+    plant, scene, trials, lcfg = make_inputs(plant_kind, batch, dtype, samples, steps, physics_dt)
     t0 = time.perf_counter()
     fn = jax.jit(lambda tr: loop.run_batch(plant, scene, tr, lcfg).trans_err_mm).lower(trials).compile()
     compile_s = time.perf_counter() - t0
@@ -107,6 +107,7 @@ def main(argv=None):
     p.add_argument("--steps", type=int, default=50)
     p.add_argument("--samples", type=int, default=8, help="samples per edge")
     p.add_argument("--repeats", type=int, default=3)
+    p.add_argument("--physics-dt", type=float, default=0.002, help="MJX physics timestep (s); period 0.04 s")
     p.add_argument("--numpy", type=int, default=0, help="trials of the NumPy baseline (0: skip)")
     args = p.parse_args(argv)
     if "f64" in args.dtypes:
@@ -123,7 +124,7 @@ def main(argv=None):
             dtype = jnp.float32 if dt_name == "f32" else jnp.float64
             for b in args.batches:
                 try:
-                    comp, rate = bench_jvs(plant_kind, b, dtype, args.samples, args.steps, args.repeats)
+                    comp, rate = bench_jvs(plant_kind, b, dtype, args.samples, args.steps, args.repeats, args.physics_dt)
                 except Exception as e:  # noqa: BLE001 - report OOM and go on
                     print(f"| {dev} | {plant_kind} | {dt_name} | {b} | failed: {type(e).__name__} | | | ", flush=True)
                     continue

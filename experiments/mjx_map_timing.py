@@ -20,8 +20,9 @@ def main(argv=None):
     p.add_argument("--trials", type=int, default=10000)
     p.add_argument("--steps", type=int, default=500)
     p.add_argument("--estimator", default="vanishing")
+    p.add_argument("--physics-dt", type=float, default=0.002, help="MJX physics timestep (s); period 0.04 s")
     args = p.parse_args(argv)
-    cfg = cfgmod.from_dict(dict(plant=dict(kind="mjx_arm"), estimator=dict(kind=args.estimator),
+    cfg = cfgmod.from_dict(dict(plant=dict(kind="mjx_arm", physics_dt=args.physics_dt), estimator=dict(kind=args.estimator),
                                 stop=dict(max_steps=args.steps, early_exit=False)))
     scene = cfgmod.build_scene(cfg)
     plant = cfgmod.build_plant(cfg, scene)
@@ -34,7 +35,7 @@ def main(argv=None):
     t0 = time.perf_counter()
     out = np.asarray(jax.block_until_ready(fn(trials)))
     run = time.perf_counter() - t0
-    print(f"MJX arm map, {args.trials} calibrations × {args.steps} steps ({args.estimator}), "
+    print(f"MJX arm map, {args.trials} calibrations × {args.steps} steps ({args.estimator}, physics h {args.physics_dt * 1e3:g} ms), "
           f"{jax.devices()[0].device_kind}: compile {comp:.1f} s, run {run:.2f} s "
           f"({args.trials * args.steps / run:.3g} trial-steps/s); converged {np.mean(out == 0):.3f}")
 
