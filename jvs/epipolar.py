@@ -130,7 +130,7 @@ def fundamental_matrix(
     m2 = cam.homogeneous(x_current) @ t2.T
     # x1ᵀ F x2 = Σ_ij x1_i F_ij x2_j: one row outer(x1, x2).ravel() per correspondence.
     design = (m1[:, :, None] * m2[:, None, :]).reshape(-1, 9) * weights[:, None]
-    f_vec = _smallest_eigvec(design.T @ design)
+    f_vec = _smallest_eigvec(lie.gram(design))
     f_hat = f_vec.reshape(3, 3)
     # Rank 2: the nearest rank-2 matrix (Frobenius) is F (I − v vᵀ), v the right singular vector
     # of the smallest singular value = the smallest eigenvector of FᵀF (no SVD needed).
@@ -232,7 +232,7 @@ def h_infinity_from_vanishing_points(
     design = jax.vmap(lambda qi, pi: (lie.hat(qi)[:, :, None] * pi[None, None, :]).reshape(3, 9))(
         q, p
     ).reshape(-1, 9)
-    h_vec = _smallest_eigvec(design.T @ design)
+    h_vec = _smallest_eigvec(lie.gram(design))
     h_hat = h_vec.reshape(3, 3)
     h = lie.inv3(c_tgt) @ h_hat @ c_cur
     return _det1(h)

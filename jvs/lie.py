@@ -247,6 +247,45 @@ def inv3(m: jax.Array) -> jax.Array:
     return adj_t.T / det3(m)
 
 
+def mm(a: jax.Array, b: jax.Array) -> jax.Array:
+    """``a @ b`` for small matrices, (..., n, k) × (..., k, m) → (..., n, m), as multiply-and-sum."""
+    return jnp.sum(a[..., :, :, None] * b[..., None, :, :], axis=-2)
+
+
+def mv(a: jax.Array, x: jax.Array) -> jax.Array:
+    """``a @ x`` for a small matrix, (..., n, k) × (..., k) → (..., n), as multiply-and-sum."""
+    return jnp.sum(a * x[..., None, :], axis=-1)
+
+
+def gram(rows: jax.Array) -> jax.Array:
+    """``rowsᵀ rows``, (N, n) → (n, n), as multiply-and-sum."""
+    return jnp.sum(rows[:, :, None] * rows[:, None, :], axis=0)
+
+
+def spd_inverse(a: jax.Array) -> jax.Array:
+    """Inverse of a small symmetric positive-definite matrix by in-place Gauss–Jordan elimination.
+
+    No pivoting is needed: for a positive-definite matrix every pivot is a Schur complement's
+    diagonal, hence positive. Each of the n eliminations is a rank-1 update of the whole matrix,
+    so the result is plain elementwise arithmetic that XLA fuses (no LAPACK / cuSOLVER call).
+
+    Args:
+      a: (n, n) symmetric positive definite.
+
+    Returns:
+      (n, n) ``a⁻¹``.
+    """
+    n = a.shape[0]
+    for k in range(n):
+        e = jnp.arange(n) == k
+        pivot = a[k, k]
+        row = jnp.where(e, 1.0, a[k]) / pivot  # the new row k: a[k, j] / p, and 1 / p at j = k
+        col = jnp.where(e, 0.0, a[:, k])  # the multipliers of the other rows
+        a = jnp.where(e[None, :], 0.0, a) - col[:, None] * row[None, :]
+        a = jnp.where(e[:, None], row[None, :], a)
+    return a
+
+
 def smallest_eigvec_psd(g: jax.Array, squarings: int = 5, shift: float | None = None) -> jax.Array:
     """Eigenvector of the smallest eigenvalue of a small symmetric PSD matrix (e.g. a DLT Gram).
 
@@ -267,16 +306,13 @@ def smallest_eigvec_psd(g: jax.Array, squarings: int = 5, shift: float | None = 
     Returns:
       (n,) unit vector (sign arbitrary).
     """
-    from jax.scipy.linalg import cho_factor, cho_solve
-
     n = g.shape[0]
     if shift is None:
         shift = 3e-7 if g.dtype == jnp.float32 else 1e-12
-    eye = jnp.eye(n, dtype=g.dtype)
-    b = cho_solve(cho_factor(g + shift * jnp.trace(g) * eye, lower=True), eye)
+    b = spd_inverse(g + shift * jnp.trace(g) * jnp.eye(n, dtype=g.dtype))
     b = 0.5 * (b + b.T)
     for _ in range(squarings):
         b = b / jnp.trace(b)
-        b = b @ b
+        b = mm(b, b)
     col = b[:, jnp.argmax(jnp.sum(b * b, axis=0))]
-    return normalize(b @ col)
+    return normalize(mv(b, col))
