@@ -289,7 +289,7 @@ def spd_inverse(a: jax.Array) -> jax.Array:
 def smallest_eigvec_psd(g: jax.Array, squarings: int = 5, shift: float | None = None) -> jax.Array:
     """Eigenvector of the smallest eigenvalue of a small symmetric PSD matrix (e.g. a DLT Gram).
 
-    Inverse iteration by repeated squaring: ``B = (G + s I)⁻¹`` (one Cholesky solve), then
+    Inverse iteration by repeated squaring: ``B = (G + s I)⁻¹`` (:func:`spd_inverse`), then
     ``B ← B² / tr B²`` ``squarings`` times, i.e. ``2^squarings`` inverse-iteration steps in
     ``squarings`` small matrix products, and the result is ``B``'s largest column (B tends to the
     projector ``v vᵀ``). ``s = shift · tr G`` guards the factorisation of a singular G and does

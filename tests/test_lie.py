@@ -251,3 +251,22 @@ def test_safe_norm_and_normalize_at_zero():
     x = jnp.array([3.0, 0.0, 4.0])
     assert float(lie.safe_norm(x)) == 5.0
     np.testing.assert_allclose(lie.normalize(x), [0.6, 0.0, 0.8], atol=1e-16)
+
+
+def test_small_products_match_matmul(rng):
+    a, b, x = rng.normal(size=(4, 3, 5)), rng.normal(size=(4, 5, 2)), rng.normal(size=(4, 5))
+    np.testing.assert_allclose(lie.mm(jnp.asarray(a), jnp.asarray(b)), a @ b, atol=1e-13)
+    np.testing.assert_allclose(lie.mv(jnp.asarray(a), jnp.asarray(x)), np.einsum("bij,bj->bi", a, x), atol=1e-13)
+    np.testing.assert_allclose(lie.gram(jnp.asarray(a[0].T)), a[0] @ a[0].T, atol=1e-13)
+
+
+@pytest.mark.parametrize("n", [3, 9])
+def test_spd_inverse(rng, n):
+    r = rng.normal(size=(n, n + 3))
+    g = r @ r.T  # condition number ~ 1e2
+    np.testing.assert_allclose(np.asarray(lie.spd_inverse(jnp.asarray(g))) @ g, np.eye(n), atol=1e-11)
+    # An ill-conditioned one (eigenvalues 1 … 1e-10), as a DLT Gram near degeneracy.
+    q = np.linalg.qr(rng.normal(size=(n, n)))[0]
+    g = q @ np.diag(np.logspace(0, -10, n)) @ q.T
+    np.testing.assert_allclose(np.asarray(lie.spd_inverse(jnp.asarray(g))), np.linalg.inv(g), rtol=1e-5)
+    check_grads(lie.spd_inverse, (jnp.asarray(r @ r.T),), order=1, modes=["rev"])
