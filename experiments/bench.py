@@ -35,7 +35,7 @@ from jvs import loop, paper
 def _device_name() -> str:
     d = jax.devices()[0]
     if d.platform == "cpu":
-        return f"CPU ({os.cpu_count()} cores, {platform.processor() or platform.machine()})"
+        return f"CPU ({os.cpu_count()} cores, {platform.processor() or platform.machine()}) ×{len(jax.devices())}"
     return f"{d.device_kind} ×{len(jax.devices())}"
 
 
@@ -65,8 +65,11 @@ def make_inputs(plant_kind: str, batch: int, dtype, samples: int, steps: int, ph
     return plant, scene, trials, cfgmod.build_loop_config(cfg)
 
 
-def bench_jvs(plant_kind, batch, dtype, samples, steps, repeats, physics_dt=0.002):
+def bench_jvs(plant_kind, batch, dtype, samples, steps, repeats, physics_dt=0.002, shard=False):
     plant, scene, trials, lcfg = make_inputs(plant_kind, batch, dtype, samples, steps, physics_dt)
+    if shard and batch % len(jax.devices()) == 0:  # split the batch axis over every device
+        mesh = jax.sharding.Mesh(np.array(jax.devices()), ("batch",))
+        trials = jax.device_put(trials, jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("batch")))
     t0 = time.perf_counter()
     fn = jax.jit(lambda tr: loop.run_batch(plant, scene, tr, lcfg).trans_err_mm).lower(trials).compile()
     compile_s = time.perf_counter() - t0
@@ -109,7 +112,11 @@ def main(argv=None):
     p.add_argument("--repeats", type=int, default=3)
     p.add_argument("--physics-dt", type=float, default=0.002, help="MJX physics timestep (s); period 0.04 s")
     p.add_argument("--numpy", type=int, default=0, help="trials of the NumPy baseline (0: skip)")
+    p.add_argument("--all-cores", action="store_true",
+                   help="one CPU device per core, the batch split over them (XLA CPU may deadlock: BENCHMARKS.md)")
     args = p.parse_args(argv)
+    if args.all_cores:
+        jax.config.update("jax_num_cpu_devices", os.cpu_count())
     if "f64" in args.dtypes:
         jax.config.update("jax_enable_x64", True)
     dev = _device_name()
@@ -124,7 +131,8 @@ def main(argv=None):
             dtype = jnp.float32 if dt_name == "f32" else jnp.float64
             for b in args.batches:
                 try:
-                    comp, rate = bench_jvs(plant_kind, b, dtype, args.samples, args.steps, args.repeats, args.physics_dt)
+                    comp, rate = bench_jvs(plant_kind, b, dtype, args.samples, args.steps, args.repeats, args.physics_dt,
+                                           args.all_cores)
                 except Exception as e:  # noqa: BLE001 - report OOM and go on
                     print(f"| {dev} | {plant_kind} | {dt_name} | {b} | failed: {type(e).__name__} | | | ", flush=True)
                     continue
