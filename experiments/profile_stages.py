@@ -1,6 +1,6 @@
 """Throughput of each stage of the pipeline alone (vmap + jit), to see where a trial-step goes.
 
-    python experiments/profile_stages.py --batch 4096
+    python experiments/profile_stages.py --batch 4096 [--cost]
 """
 
 from __future__ import annotations
@@ -20,6 +20,7 @@ def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--batch", type=int, default=4096)
     p.add_argument("--samples", type=int, default=8)
+    p.add_argument("--cost", action="store_true", help="also XLA's FLOP and byte counts per trial-step")
     args = p.parse_args(argv)
     b = args.batch
     scene = loop.default_scene()
@@ -47,15 +48,20 @@ def main(argv=None):
             jax.vmap(lambda c, g, v: ep.estimate_vanishing(c, g, a, tg.lines_by_direction, v_target=v)), (m2, m1, vt)),
     }
     print(f"batch {b}, {args.samples} samples/edge, JAX {jax.__version__} on {jax.devices()[0].device_kind}\n")
-    print("| stage | per second | µs per trial-step |\n|---|---|---|")
+    print("| stage | per second | µs per trial-step |" + (" FLOP | bytes accessed |\n|---|---|---|---|---|" if args.cost else "\n|---|---|---|"))
     for name, (fn, xs) in stages.items():
         fn = jax.jit(fn)
+        extra = ""
+        if args.cost:
+            ca = fn.lower(*xs).compile().cost_analysis()
+            ca = ca[0] if isinstance(ca, (list, tuple)) else ca
+            extra = f" {ca['flops'] / b:.3g} | {ca['bytes accessed'] / b:.3g} |"
         jax.block_until_ready(fn(*xs))
         t0 = time.perf_counter()
         for _ in range(10):
             jax.block_until_ready(fn(*xs))
         rate = 10 * b / (time.perf_counter() - t0)
-        print(f"| {name} | {rate:.3g} | {1e6 / rate:.2f} |")
+        print(f"| {name} | {rate:.3g} | {1e6 / rate:.2f} |{extra}")
 
 
 if __name__ == "__main__":
