@@ -268,5 +268,6 @@ def test_spd_inverse(rng, n):
     # An ill-conditioned one (eigenvalues 1 … 1e-10), as a DLT Gram near degeneracy.
     q = np.linalg.qr(rng.normal(size=(n, n)))[0]
     g = q @ np.diag(np.logspace(0, -10, n)) @ q.T
-    np.testing.assert_allclose(np.asarray(lie.spd_inverse(jnp.asarray(g))), np.linalg.inv(g), rtol=1e-5)
+    inv = np.linalg.inv(g)  # normwise, as the conditioning allows: κ ε = 1e10 × 2e-16
+    assert np.linalg.norm(np.asarray(lie.spd_inverse(jnp.asarray(g))) - inv) < 1e-5 * np.linalg.norm(inv)
     check_grads(lie.spd_inverse, (jnp.asarray(r @ r.T),), order=1, modes=["rev"])
