@@ -3,8 +3,8 @@
 #   jvs run configs/run_paper_set2_arm.yaml
 trial:
   a_est: [[100, 0, 220], [0, 100, 340], [0, 0, 1]]
-  mount_rotvec_deg: [21.213, 21.213, 0.0]
-  mount_trans_m: [0.1, 0.0, 0.0]
+  r_tilde_rotvec_deg: [21.213, 21.213, 0.0]
+  t_tilde_m: [0.1, 0.0, 0.0]
   start_rotvec_deg: [4.0, -6.0, 3.0]
   start_trans_m: [0.02, -0.02, 0.03]
   noise_px: 0.1

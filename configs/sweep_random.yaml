@@ -8,8 +8,8 @@ sweep:
     focal_scale_y: [0.5, 2.0]
     skew_px: [-20.0, 20.0]
     pp_offset_px: [0.0, 100.0]
-    ext_rot_deg: [0.0, 120.0]
-    ext_trans_mm: [0.0, 100.0]
+    r_tilde_deg: [0.0, 120.0]
+    t_tilde_mm: [0.0, 100.0]
 stop:
   max_steps: 300
 output:

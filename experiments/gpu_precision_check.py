@@ -17,7 +17,7 @@ def run(precision: str, kind: str) -> float:
         cfg = cfgmod.from_dict(dict(plant=dict(kind=kind), stop=dict(max_steps=500)))
         scene = cfgmod.build_scene(cfg)
         plant = cfgmod.build_plant(cfg, scene)
-        dist = sampling.TrialDistribution(focal_scale_x=(0.5, 2.0), ext_rot_deg=(0.0, 60.0), ext_trans_mm=(0.0, 50.0))
+        dist = sampling.TrialDistribution(focal_scale_x=(0.5, 2.0), r_tilde_deg=(0.0, 60.0), t_tilde_mm=(0.0, 50.0))
         trials, _ = sampling.sample(dist, scene, 256, seed=0, gains=cfgmod.build_gains(cfg))
         out = jax.jit(lambda t: loop.run_batch(plant, scene, t, cfgmod.build_loop_config(cfg)).outcome)(trials)
         return float(np.mean(np.asarray(out) == 0))

@@ -26,7 +26,7 @@ def main(argv=None):
     args = p.parse_args(argv)
     scene = loop.default_scene()
     dist = sampling.TrialDistribution(
-        focal_scale_x=(0.2, 5.0), pp_offset_px=(0.0, 150.0), ext_rot_deg=(0.0, 60.0),
+        focal_scale_x=(0.2, 5.0), pp_offset_px=(0.0, 150.0), r_tilde_deg=(0.0, 60.0),
         start_rot_deg=(2.0, 10.0), start_trans_mm=(10.0, 50.0),
     )
     cfg = loop.LoopConfig(max_steps=400, early_exit=True)

@@ -26,7 +26,7 @@ def main(argv=None):
                                 stop=dict(max_steps=args.steps, early_exit=False)))
     scene = cfgmod.build_scene(cfg)
     plant = cfgmod.build_plant(cfg, scene)
-    dist = sampling.TrialDistribution(focal_scale_x=(0.5, 2.0), ext_rot_deg=(0.0, 60.0), ext_trans_mm=(0.0, 50.0))
+    dist = sampling.TrialDistribution(focal_scale_x=(0.5, 2.0), r_tilde_deg=(0.0, 60.0), t_tilde_mm=(0.0, 50.0))
     trials, _ = sampling.sample(dist, scene, args.trials, seed=0, gains=cfgmod.build_gains(cfg))
     lcfg = cfgmod.build_loop_config(cfg)
     t0 = time.perf_counter()

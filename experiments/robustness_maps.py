@@ -43,28 +43,28 @@ START = dict(start_rot_deg=(2.0, 10.0), start_trans_mm=(10.0, 50.0))
 
 MAPS = {
     # name: (x axis, y axis, distribution of the rest, estimators)
-    "extrot_focal": (
-        sampling.Axis("ext_rot_deg", 0.0, 160.0, 9),
+    "rtilde_focal": (
+        sampling.Axis("r_tilde_deg", 0.0, 160.0, 9),
         sampling.Axis("focal_scale", 0.4, 2.5, 9),
-        sampling.TrialDistribution(ext_trans_mm=(0.0, 50.0), **START),
+        sampling.TrialDistribution(t_tilde_mm=(0.0, 50.0), **START),
         ("vanishing", "essential", "oracle"),
     ),
     "pp_focal": (
         sampling.Axis("pp_offset_px", 0.0, 1600.0, 9),
         sampling.Axis("focal_scale", 0.4, 2.5, 9),
-        sampling.TrialDistribution(ext_rot_deg=(0.0, 20.0), **START),
+        sampling.TrialDistribution(r_tilde_deg=(0.0, 20.0), **START),
         ("vanishing", "essential", "oracle"),
     ),
-    "noise_extrot": (
+    "noise_rtilde": (
         sampling.Axis("noise_px", 0.0, 1.0, 9),
-        sampling.Axis("ext_rot_deg", 0.0, 160.0, 9),
+        sampling.Axis("r_tilde_deg", 0.0, 160.0, 9),
         sampling.TrialDistribution(focal_scale_x=(0.8, 1.25), **START),
         ("vanishing", "essential", "oracle"),
     ),
 }
 
 LABELS = dict(
-    ext_rot_deg="R̃ angle (deg)", focal_scale="focal scale (A_est f / f)", pp_offset_px="principal-point offset (px)",
+    r_tilde_deg="R̃ angle (deg)", focal_scale="focal scale (A_est f / f)", pp_offset_px="principal-point offset (px)",
     noise_px="pixel noise σ (px)",
 )
 
@@ -104,7 +104,7 @@ def run_maps(args) -> None:
 # Broad calibration errors; R̃Ã is positive definite for ~3/4 of these draws.
 BROAD = sampling.TrialDistribution(
     focal_scale_x=(0.5, 2.0), focal_scale_y=(0.5, 2.0), skew_px=(-20.0, 20.0), pp_offset_px=(0.0, 150.0),
-    ext_rot_deg=(0.0, 120.0), ext_trans_mm=(0.0, 100.0), **START,
+    r_tilde_deg=(0.0, 120.0), t_tilde_mm=(0.0, 100.0), **START,
 )
 
 

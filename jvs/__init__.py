@@ -1,14 +1,8 @@
 """jvs: robust vision-based pose control (Taylor & Ostrowski), batched and differentiable in JAX.
 
-On import, jvs asks for full-precision float32 matrix products unless the user has chosen a
-precision (``jax_default_matmul_precision``): on GPUs the default lets XLA use TF32 (10-bit
-mantissa), which is far too coarse for the eight-point and DLT Gram matrices. Measured on an
-H100 (``experiments/gpu_precision_check.py``, 256 trials of a wide calibration distribution):
-5.5 % of kinematic-plant trials converge with TF32 against 99.6 % with full precision (MJX arm:
-3.5 % against 98.0 %). On a CPU the setting changes nothing.
+Importing jvs changes no process-wide setting. Full-precision float32 matrix products, which the
+eight-point and DLT Grams need (on GPUs JAX's default lets XLA use TF32, a 10-bit mantissa:
+5.5 % of kinematic-plant trials converged against 99.6 % on an H100,
+``experiments/gpu_precision_check.py``), are requested where jvs traces its entry points
+(:func:`jvs.lie.full_precision` around :func:`jvs.loop.run_trial`).
 """
-
-import jax as _jax
-
-if _jax.config.jax_default_matmul_precision is None:
-    _jax.config.update("jax_default_matmul_precision", "highest")

@@ -37,23 +37,21 @@ class Command:
     run: Callable[[argparse.Namespace], int]
 
 
-def _write_common(out: str, cfg: cfgmod.Config, summary: dict, report: str) -> None:
+def _write_common(out: str, cfg: cfgmod.Config, command: str, summary: dict, report: str) -> None:
     os.makedirs(out, exist_ok=True)
     with open(os.path.join(out, "config.yaml"), "w") as f:
-        yaml.safe_dump(cfgmod.to_dict(cfg), f, sort_keys=False)
+        yaml.safe_dump(dict(command=command, **cfgmod.to_dict(cfg, command)), f, sort_keys=False)
     with open(os.path.join(out, "summary.json"), "w") as f:
         json.dump(summary, f, indent=2, default=float)
     with open(os.path.join(out, "report.md"), "w") as f:
         f.write(report)
 
 
-def _load(args) -> cfgmod.Config:
-    overrides = list(args.overrides)
+def _load(args, command: str) -> cfgmod.Config:
+    cfg = cfgmod.load(args.config, list(args.overrides), command)
     if getattr(args, "out", None):
-        overrides.append(f"output.dir={args.out}")
-    if args.config is None:
-        return cfgmod.from_dict({}, overrides)
-    return cfgmod.load(args.config, overrides)
+        cfg = dataclasses.replace(cfg, output=dataclasses.replace(cfg.output, dir=args.out))
+    return cfg
 
 
 def _config_args(p: argparse.ArgumentParser, required: bool = True) -> None:
@@ -83,13 +81,13 @@ def _cmd_run(args) -> int:
 
     from jvs import loop, plotting
 
-    cfg = _load(args)
-    scene = cfgmod.build_scene(cfg)
-    plant = cfgmod.build_plant(cfg, scene)
-    trial = cfgmod.build_trial(cfg, scene)
-    cfgmod.check_reachable(cfg, plant, scene, trial)
-    lcfg = cfgmod.build_loop_config(cfg, keep_trajectory=True)
-    result = jax.jit(loop.run_trial, static_argnums=3)(plant, scene, trial, lcfg)
+    cfg = _load(args, "run")
+    cfg = dataclasses.replace(cfg, loop=dataclasses.replace(cfg.loop, keep_trajectory=True))
+    setup = cfgmod.build(cfg)
+    trial = cfgmod.build_trial(cfg, setup)
+    cfgmod.check_reachable(setup, trial)
+    lcfg = setup.loop
+    result = jax.jit(loop.run_trial)(setup.plant, setup.scene, trial, lcfg)
     traj = {k: np.asarray(v) for k, v in result.trajectory.items()}
     out = cfg.output.dir
     os.makedirs(out, exist_ok=True)
@@ -109,7 +107,7 @@ def _cmd_run(args) -> int:
         f"{summary['rot_err_deg']:.3f}° / {summary['trans_err_mm']:.2f} mm; final d(T) "
         f"{summary['d_final_px']:.2f} px.\n\n" + "".join(f"![]({os.path.basename(f)})\n" for f in figures)
     )
-    _write_common(out, cfg, summary, report)
+    _write_common(out, cfg, "run", summary, report)
     print(json.dumps(summary, indent=2))
     print(f"wrote {out}")
     return 0
@@ -119,29 +117,28 @@ def _cmd_run(args) -> int:
 
 
 def _cmd_sweep(args) -> int:
-    from jvs import plotting, sampling, sweep
+    from jvs import plotting, sampling, summary, sweep
 
-    cfg = _load(args)
-    scene = cfgmod.build_scene(cfg)
-    plant = cfgmod.build_plant(cfg, scene)
-    gains = cfgmod.build_gains(cfg)
-    lcfg = cfgmod.build_loop_config(cfg)
+    cfg = _load(args, "sweep")
+    setup = cfgmod.build(cfg)
+    scene, gains = setup.scene, setup.gains
     sw = cfg.sweep
     if sw.grid.x is not None:
         trials, params = sampling.grid(sw.distribution, scene, sw.grid.x, sw.grid.y, sw.grid.per_cell, seed=sw.seed, gains=gains)
     else:
         trials, params = sampling.sample(sw.distribution, scene, sw.n_trials, seed=sw.seed, gains=gains)
-    cfgmod.check_reachable(cfg, plant, scene, trials)
+    cfgmod.check_reachable(setup, trials)
     out = cfg.output.dir
     try:
-        metrics = sweep.sweep(plant, scene, trials, lcfg, chunk_size=sw.chunk_size, out_dir=os.path.join(out, "chunks"))
+        metrics = sweep.sweep(setup.plant, scene, trials, setup.loop, chunk_size=sw.chunk_size,
+                              block_size=sw.block_size, out_dir=os.path.join(out, "chunks"))
     except ValueError as e:  # e.g. resuming into a folder that holds a different sweep
         raise cfgmod.ConfigError(f"output.dir: {e}") from None
     np.savez(os.path.join(out, "trials.npz"), **metrics, **{f"param_{k}": np.asarray(v) for k, v in params.items()})
     codes = metrics["outcome"]
     counts = {outcomes.NAMES[c]: int((codes == c).sum()) for c in np.unique(codes)}
     pd = metrics["margin"] > 0
-    summary = dict(
+    headline = dict(
         n_trials=int(codes.size),
         convergence_rate=float(np.mean(codes == outcomes.CONVERGED)),
         outcomes=counts,
@@ -152,14 +149,14 @@ def _cmd_sweep(args) -> int:
     figures = []
     if cfg.output.figures:
         if sw.grid.x is not None:
-            summaries = sweep.grid_summary(metrics, params)
+            summaries = summary.grid_summary(metrics, params)
             figures.append(plotting.heatmaps(summaries, sw.grid.x.name, sw.grid.y.name, os.path.join(out, "maps.png")))
-        figures.append(plotting.margin_scatter({cfg.estimator.kind: metrics}, os.path.join(out, "margin.png")))
-    lines = [f"# jvs sweep\n\n{summary['n_trials']} trials; convergence rate {summary['convergence_rate']:.3f}.\n",
+        figures.append(plotting.margin_scatter({cfg.loop.estimator: metrics}, os.path.join(out, "margin.png")))
+    lines = [f"# jvs sweep\n\n{headline['n_trials']} trials; convergence rate {headline['convergence_rate']:.3f}.\n",
              "| outcome | count |", "|---|---|"] + [f"| {k} | {v} |" for k, v in counts.items()]
     report = "\n".join(lines) + "\n\n" + "".join(f"![]({os.path.basename(f)})\n" for f in figures)
-    _write_common(out, cfg, summary, report)
-    print(json.dumps(summary, indent=2))
+    _write_common(out, cfg, "sweep", headline, report)
+    print(json.dumps(headline, indent=2))
     print(f"wrote {out}")
     return 0
 
@@ -173,21 +170,16 @@ def _cmd_reproduce(args) -> int:
 
     from jvs import loop, paper
 
-    overrides = [
-        f"plant.kind={args.plant}",
-        f"estimator.samples_per_edge={paper.SAMPLES_PER_EDGE}",
-        f"stop.d_px={paper.STOP_D_PX}",
-        "stop.theta_deg=180",
-        f"stop.max_steps={args.max_steps}",
-        f"trial.noise_px={paper.NOISE_PX}",
-    ] + list(args.overrides)
-    if args.out:
-        overrides.append(f"output.dir={args.out}")
-    cfg = cfgmod.from_dict({}, overrides)
-    scene = cfgmod.build_scene(cfg)
-    plant = cfgmod.build_plant(cfg, scene)
-    gains = cfgmod.build_gains(cfg)
-    lcfg = cfgmod.build_loop_config(cfg)
+    # The paper's section 3 settings first; the user's config and overrides go on top.
+    data = dict(loop=dict(max_steps=args.max_steps), plant=dict(kind=args.plant), output=dict(dir=args.out))
+    if args.paper_settings:
+        data["loop"].update(samples_per_edge=paper.SAMPLES_PER_EDGE, stop_d_px=paper.STOP_D_PX, stop_theta_deg=180.0)
+        data["trial"] = dict(noise_px=paper.NOISE_PX)
+    if args.config:
+        data = cfgmod.merge(data, cfgmod.read_yaml(args.config))
+    cfg = cfgmod.from_dict(data, list(args.overrides), "reproduce")
+    setup = cfgmod.build(cfg)
+    plant, scene, gains, lcfg = setup.plant, setup.scene, setup.gains, setup.loop
     run = jax.jit(lambda tr: loop.run_batch(plant, scene, tr, lcfg))
     rows, summary = [], {}
     out = cfg.output.dir
@@ -195,12 +187,12 @@ def _cmd_reproduce(args) -> int:
     for i, ts in enumerate(tqdm(paper.SETS, desc="trial sets", disable=not sys.stderr.isatty())):
         # distinct seeds for every (seed, set, size): seed s never reuses another's draws
         trials = paper.trials_for(ts, ts.n_trials, 100 * cfg.trial.seed + 2 * i, gains, cfg.trial.noise_px)
-        cfgmod.check_reachable(cfg, plant, scene, trials)
+        cfgmod.check_reachable(setup, trials)
         small = paper.summarize(run(trials))
         large = None
         if args.trials > 0:
             trials = paper.trials_for(ts, args.trials, 100 * cfg.trial.seed + 2 * i + 1, gains, cfg.trial.noise_px)
-            cfgmod.check_reachable(cfg, plant, scene, trials)
+            cfgmod.check_reachable(setup, trials)
             res = run(trials)
             large = paper.summarize(res)
             np.savez(os.path.join(out, f"set{i + 1}.npz"), **{k: np.asarray(getattr(res, k)) for k in
@@ -211,11 +203,11 @@ def _cmd_reproduce(args) -> int:
     report = (
         "# The paper's section 3 in simulation\n\n"
         f"Plant `{cfg.plant.kind}`; pixel noise σ = {cfg.trial.noise_px} px on every corner and edge "
-        f"sample; {cfg.estimator.samples_per_edge} samples per edge; stop when d(T) < {cfg.stop.d_px} px "
-        f"(the paper's rule) or after {cfg.stop.max_steps} steps of {cfg.stop.dt} s. Errors at the end "
+        f"sample; {lcfg.samples_per_edge} samples per edge; stop when d(T) < {lcfg.stop_d_px} px "
+        f"(the paper's rule) or after {lcfg.max_steps} steps of {lcfg.dt} s. Errors at the end "
         "effector, degrees / millimetres.\n\n" + table + "\n"
     )
-    _write_common(out, cfg, summary, report)
+    _write_common(out, cfg, "reproduce", summary, report)
     print(table)
     print(f"wrote {out}")
     return 0
@@ -223,6 +215,9 @@ def _cmd_reproduce(args) -> int:
 
 def _reproduce_args(p):
     p.add_argument("overrides", nargs="*", help="dotted overrides, e.g. trial.noise_px=0.2")
+    p.add_argument("--config", help="a YAML config (sections loop, control, plant, output; trial.seed, trial.noise_px)")
+    p.add_argument("--no-paper-settings", dest="paper_settings", action="store_false",
+                   help="use the config's noise, stop rule and samples instead of the paper's")
     p.add_argument("--plant", default="arm", choices=cfgmod.PLANTS, help="plant (default: the pure-JAX Puma arm)")
     p.add_argument("--trials", type=int, default=1000, help="trials per set for the large-n statistics (0: skip)")
     p.add_argument("--max-steps", type=_positive(int), default=600, dest="max_steps")
@@ -237,14 +232,13 @@ def _cmd_worst_case(args) -> int:
 
     from jvs import worst_case
 
-    cfg = _load(args)
-    scene = cfgmod.build_scene(cfg)
-    plant = cfgmod.build_plant(cfg, scene)
-    base = cfgmod.build_trial(cfg, scene)
+    cfg = _load(args, "worst-case")
+    setup = cfgmod.build(cfg)
+    base = cfgmod.build_trial(cfg, setup)
     # A fixed horizon makes the objective smooth: no stop rule.
-    lcfg = dc.replace(cfgmod.build_loop_config(cfg), stop_d_px=0.0, stop_theta_deg=0.0, early_exit=False)
+    lcfg = dc.replace(setup.loop, stop_d_px=0.0, stop_theta_deg=0.0, early_exit=False)
     res = worst_case.search(
-        scene, plant, base, lcfg, n_starts=args.starts, iterations=args.iterations,
+        setup.plant, setup.scene, base, lcfg, n_starts=args.starts, iterations=args.iterations,
         learning_rate=args.learning_rate, pd_only=not args.anywhere, seed=cfg.trial.seed,
     )
     order = np.argsort(-np.asarray(res.value))
@@ -265,7 +259,7 @@ def _cmd_worst_case(args) -> int:
         f"({'searched inside the PD set' if not args.anywhere else 'searched anywhere in the box'}).\n\n"
         "| parameter | value |\n|---|---|\n" + "".join(f"| {k} | {w[k]:.4g} |\n" for k in worst_case.PARAMS)
     )
-    _write_common(out, cfg, summary, report)
+    _write_common(out, cfg, "worst-case", summary, report)
     print(json.dumps(w, indent=2))
     print(f"wrote {out}")
     return 0
@@ -313,6 +307,9 @@ COMMANDS = {
 
 
 def main(argv=None) -> int:
+    import matplotlib
+
+    matplotlib.use("Agg")  # the command draws to files; a library importer keeps its own backend
     parser = argparse.ArgumentParser(prog="jvs", description="Robust vision-based pose control, batched in JAX.")
     sub = parser.add_subparsers(dest="command", required=True)
     for c in COMMANDS.values():

@@ -1,9 +1,12 @@
 """Typed, frozen experiment configs: YAML in, validated objects out, clear errors on bad input.
 
-A config file is a nested mapping whose sections mirror the dataclasses below (``camera``,
-``target``, ``trial``, ``estimator``, ``control``, ``plant``, ``stop``, ``sweep``, ``output``).
-Every key is optional; a missing key takes the default shown here. Dotted overrides such as
-``sweep.n_trials=20000`` are applied on top (values parsed as YAML).
+A config file is a nested mapping whose sections mirror dataclasses (``camera``, ``target``,
+``trial``, ``loop``, ``control``, ``plant``, ``sweep``, ``output``). ``loop`` *is* the core's
+:class:`jvs.loop.LoopConfig` (same field names, same defaults) and ``control`` the gains of
+``loop.law`` (the fields of that law's gains dataclass), so the config is a lossless view of
+what runs. Every key is optional; a missing key takes the core's default. Dotted overrides such
+as ``sweep.n_trials=20000`` are applied on top (values parsed as YAML 1.2: ``3e-4`` is a number).
+Each command reads some sections only (:data:`USES`); setting a key it does not read is an error.
 
 Every user error — unknown key, wrong type, out-of-range value, singular or non-triangular
 matrix — raises :class:`ConfigError` whose message starts with the dotted key.
@@ -11,7 +14,10 @@ matrix — raises :class:`ConfigError` whose message starts with the dotted key.
 
 from __future__ import annotations
 
+import copy
 import dataclasses
+import re
+import types
 import typing
 from typing import Any, Optional
 
@@ -19,6 +25,7 @@ import numpy as np
 import yaml
 
 from jvs import sampling
+from jvs.loop import LoopConfig
 
 
 class ConfigError(ValueError):
@@ -84,8 +91,8 @@ class TrialConfig:
     """
 
     a_est: Optional[tuple] = None
-    mount_rotvec_deg: tuple = (0.0, 0.0, 0.0)
-    mount_trans_m: tuple = (0.0, 0.0, 0.0)
+    r_tilde_rotvec_deg: tuple = (0.0, 0.0, 0.0)
+    t_tilde_m: tuple = (0.0, 0.0, 0.0)
     start_rotvec_deg: tuple = (5.0, -10.0, 8.0)
     start_trans_m: tuple = (0.03, -0.02, 0.05)
     noise_px: float = 0.0
@@ -104,58 +111,14 @@ class TrialConfig:
                 _fail("a_est", str(e))
             if abs(np.linalg.det(a)) < 1e-9:
                 _fail("a_est", f"is singular: {self.a_est!r}")
-        for name in ("mount_rotvec_deg", "mount_trans_m", "start_rotvec_deg", "start_trans_m"):
+        for name in ("r_tilde_rotvec_deg", "t_tilde_m", "start_rotvec_deg", "start_trans_m"):
             if np.shape(getattr(self, name)) != (3,):
                 _fail(name, f"must have 3 entries, got {getattr(self, name)!r}")
-        if np.linalg.norm(self.mount_rotvec_deg) >= 180 or np.linalg.norm(self.start_rotvec_deg) >= 180:
-            _fail("mount_rotvec_deg" if np.linalg.norm(self.mount_rotvec_deg) >= 180 else "start_rotvec_deg",
+        if np.linalg.norm(self.r_tilde_rotvec_deg) >= 180 or np.linalg.norm(self.start_rotvec_deg) >= 180:
+            _fail("r_tilde_rotvec_deg" if np.linalg.norm(self.r_tilde_rotvec_deg) >= 180 else "start_rotvec_deg",
                   "rotation angle must be < 180°")
         _require(self, "noise_px", self.noise_px >= 0, "≥ 0")
         _require(self, "seed", self.seed >= 0, "≥ 0")
-
-
-@dataclasses.dataclass(frozen=True)
-class EstimatorConfig:
-    kind: str = "vanishing"
-    samples_per_edge: int = 8
-    oracle_noise_rad: float = 0.0
-
-    def __post_init__(self):
-        from jvs import epipolar
-
-        if self.kind not in epipolar.ESTIMATORS:
-            _fail("kind", f"must be one of {list(epipolar.ESTIMATORS)}, got {self.kind!r}")
-        if self.samples_per_edge < 2:
-            _fail("samples_per_edge", f"must be ≥ 2 (the two corners), got {self.samples_per_edge!r}")
-        _require(self, "oracle_noise_rad", self.oracle_noise_rad >= 0, "≥ 0")
-
-
-LAWS = ("taylor_ostrowski", "ibvs")
-
-
-@dataclasses.dataclass(frozen=True)
-class ControlConfig:
-    """The control law. ``taylor_ostrowski``: eqs 9–10 with gains ``k_omega``, ``k_v``
-    (``literal`` uses eq 10 as printed). ``ibvs``: classic image-based servoing with rate
-    ``k_ibvs``, assumed feature depth ``z_goal_m`` and ``interaction`` matrix choice."""
-
-    law: str = "taylor_ostrowski"
-    k_omega: float = 2.0
-    k_v: float = 3e-4
-    literal: bool = False
-    k_ibvs: float = 1.0
-    z_goal_m: float = 0.5
-    interaction: str = "mean"
-
-    def __post_init__(self):
-        from jvs import control
-
-        if self.law not in LAWS:
-            _fail("law", f"must be one of {list(LAWS)}, got {self.law!r}")
-        for name in ("k_omega", "k_v", "k_ibvs", "z_goal_m"):
-            _require(self, name, getattr(self, name) > 0, "> 0")
-        if self.interaction not in control.INTERACTIONS:
-            _fail("interaction", f"must be one of {list(control.INTERACTIONS)}, got {self.interaction!r}")
 
 
 PLANTS = ("kinematic", "arm", "mjx_arm")
@@ -173,24 +136,6 @@ class PlantConfig:
         if self.kind not in PLANTS:
             _fail("kind", f"must be one of {list(PLANTS)}, got {self.kind!r}")
         _require(self, "physics_dt", self.physics_dt > 0, "> 0")
-
-
-@dataclasses.dataclass(frozen=True)
-class StopConfig:
-    """The stop rule and step limit (section 3: stop when d(T) drops below a threshold)."""
-
-    d_px: float = 1.0
-    theta_deg: float = 0.5
-    max_steps: int = 400
-    dt: float = 0.04
-    early_exit: bool = True  # stop the rollout once every trial has stopped (no gradients)
-
-    def __post_init__(self):
-        _require(self, "d_px", self.d_px >= 0, "≥ 0")
-        if not 0 <= self.theta_deg <= 180:
-            _fail("theta_deg", f"must be in [0, 180], got {self.theta_deg!r}")
-        _require(self, "max_steps", self.max_steps >= 1, "≥ 1")
-        _require(self, "dt", self.dt > 0, "> 0")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -213,6 +158,7 @@ class SweepConfig:
 
     n_trials: int = 1000
     chunk_size: int = 1024
+    block_size: int = 256
     seed: int = 0
     distribution: sampling.TrialDistribution = sampling.TrialDistribution()
     grid: GridConfig = GridConfig()
@@ -220,6 +166,7 @@ class SweepConfig:
     def __post_init__(self):
         _require(self, "n_trials", self.n_trials >= 1, "≥ 1")
         _require(self, "chunk_size", self.chunk_size >= 1, "≥ 1")
+        _require(self, "block_size", self.block_size >= 1, "≥ 1")
         _require(self, "seed", self.seed >= 0, "≥ 0")
 
 
@@ -233,22 +180,80 @@ class OutputConfig:
             _fail("dir", "must be a non-empty path")
 
 
+#: ``control`` holds the gains of ``loop.law`` as plain values: field name -> number / bool / str.
+Gains = dict
+
+
+def _gains_fields(law: str, given: dict) -> dict:
+    """The full field mapping of ``law``'s gains: ``given`` over the law's defaults, validated."""
+    from jvs import control
+
+    default = control.LAWS[law].default_gains()
+    out = {}
+    for f in dataclasses.fields(default):
+        value = getattr(default, f.name)
+        out[f.name] = value if f.metadata.get("static") else float(value)
+    for k, v in given.items():
+        key = f"control.{k}"
+        if k not in out:
+            _fail(key, f"unknown gain of law {law!r} (known: {', '.join(out)})")
+        if isinstance(out[k], float):
+            if not (_is_number(v) and np.isfinite(v) and v > 0):
+                _fail(key, f"must be a number > 0, got {v!r}")
+            out[k] = float(v)
+        elif type(v) is not type(out[k]):
+            _fail(key, f"must be a {type(out[k]).__name__}, got {v!r}")
+        else:
+            out[k] = v
+    try:  # the gains' own checks (e.g. IBVS's interaction)
+        dataclasses.replace(default, **{k: v for k, v in out.items() if not isinstance(v, float)})
+    except ValueError as e:
+        _fail("control", str(e))
+    return out
+
+
 @dataclasses.dataclass(frozen=True)
 class Config:
-    """A whole experiment."""
+    """A whole experiment. ``loop`` is :class:`jvs.loop.LoopConfig` itself; ``control`` the gains
+    of ``loop.law`` (the fields of that law's gains dataclass, :data:`jvs.control.LAWS`)."""
 
     camera: CameraConfig = CameraConfig()
     target: TargetConfig = TargetConfig()
     trial: TrialConfig = TrialConfig()
-    estimator: EstimatorConfig = EstimatorConfig()
-    control: ControlConfig = ControlConfig()
+    loop: LoopConfig = LoopConfig()
+    control: Gains = dataclasses.field(default_factory=dict)
     plant: PlantConfig = PlantConfig()
-    stop: StopConfig = StopConfig()
     sweep: SweepConfig = SweepConfig()
     output: OutputConfig = OutputConfig()
 
+    def __post_init__(self):
+        # the gains of the chosen law, every field spelled out (defaults filled in)
+        object.__setattr__(self, "control", _gains_fields(self.loop.law, self.control))
+
 
 # --------------------------------------------------------------------------- parsing
+
+
+class _Loader(yaml.SafeLoader):
+    """PyYAML's safe loader with YAML 1.2 floats: ``3e-4`` and ``1e2`` are numbers, not strings."""
+
+
+_Loader.add_implicit_resolver(
+    "tag:yaml.org,2002:float",
+    re.compile(
+        r"""^(?:[-+]?(?:[0-9][0-9_]*)\.[0-9_]*(?:[eE][-+]?[0-9]+)?
+        |[-+]?(?:[0-9][0-9_]*)(?:[eE][-+]?[0-9]+)
+        |\.[0-9_]+(?:[eE][-+]?[0-9]+)?
+        |[-+]?\.(?:inf|Inf|INF)
+        |\.(?:nan|NaN|NAN))$""",
+        re.X,
+    ),
+    list("-+0123456789."),
+)
+
+
+def _yaml(text_or_file):
+    return yaml.load(text_or_file, Loader=_Loader)  # noqa: S506 - a SafeLoader subclass
 
 
 def _is_number(v) -> bool:
@@ -258,7 +263,7 @@ def _is_number(v) -> bool:
 def _convert(tp, value, key: str):
     """Convert one YAML value to the annotated type ``tp``, or fail naming ``key``."""
     origin = typing.get_origin(tp)
-    if origin is typing.Union:  # Optional[X]
+    if origin is typing.Union or origin is types.UnionType:  # Optional[X]
         args = [a for a in typing.get_args(tp) if a is not type(None)]
         if value is None:
             return None
@@ -266,6 +271,10 @@ def _convert(tp, value, key: str):
     if tp is Any:
         # Untyped fields (the sampling distributions' ranges and axes) validate themselves.
         return tuple(value) if isinstance(value, list) else value
+    if tp is dict:
+        if not isinstance(value, dict):
+            _fail(key, f"must be a mapping, got {value!r}")
+        return dict(value)
     if dataclasses.is_dataclass(tp):
         if isinstance(value, tp):
             return value
@@ -277,9 +286,9 @@ def _convert(tp, value, key: str):
             _fail(key, f"must be true or false, got {value!r}")
         return value
     if tp is int:
-        if not isinstance(value, int) or isinstance(value, bool):
-            _fail(key, f"must be an integer, got {value!r}")
-        return value
+        if _is_number(value) and float(value).is_integer():  # 1e2 is an integer too
+            return int(value)
+        _fail(key, f"must be an integer, got {value!r}")
     if tp is float:
         if not _is_number(value):
             _fail(key, f"must be a number, got {value!r}")
@@ -305,6 +314,18 @@ def _convert(tp, value, key: str):
     raise TypeError(f"unsupported config type {tp!r} at {key}")  # a bug, not a user error
 
 
+#: keys of older configs and where they live now (named in the error message)
+MOVED = {
+    "estimator": "loop.estimator (estimator.kind), loop.samples_per_edge, loop.oracle_noise",
+    "stop": "loop.stop_d_px (stop.d_px), loop.stop_theta_deg, loop.max_steps, loop.dt, loop.early_exit",
+    "control.law": "loop.law",
+    "control.k_ibvs": "control.k (with loop.law: ibvs)",
+    "control.z_goal_m": "control.z_goal (with loop.law: ibvs)",
+    "trial.mount_rotvec_deg": "trial.r_tilde_rotvec_deg",
+    "trial.mount_trans_m": "trial.t_tilde_m",
+}
+
+
 def _build(cls, data: dict, prefix: str):
     hints = typing.get_type_hints(cls)
     names = {f.name for f in dataclasses.fields(cls)}
@@ -312,14 +333,20 @@ def _build(cls, data: dict, prefix: str):
     for k, v in data.items():
         key = f"{prefix}.{k}" if prefix else str(k)
         if k not in names:
-            _fail(key, f"unknown key (known: {', '.join(sorted(names))})")
+            hint = f"; moved to {MOVED[key]}" if key in MOVED else ""
+            _fail(key, f"unknown key (known: {', '.join(sorted(names))}){hint}")
         kwargs[k] = _convert(hints[k], v, key)
     try:
         return cls(**kwargs)
     except ConfigError as e:
         raise ConfigError(f"{prefix}.{e}" if prefix else str(e)) from None
     except ValueError as e:
-        raise ConfigError(f"{prefix}: {e}" if prefix else str(e)) from None
+        # the core's own messages start with the field name: "max_steps must be ..."
+        msg = str(e)
+        field = msg.split(" ", 1)[0]
+        if field in names and prefix:
+            raise ConfigError(f"{prefix}.{field}: {msg[len(field) + 1:]}") from None
+        raise ConfigError(f"{prefix}: {msg}" if prefix else msg) from None
 
 
 def _set_dotted(data: dict, dotted: str, value) -> None:
@@ -333,60 +360,131 @@ def _set_dotted(data: dict, dotted: str, value) -> None:
 
 
 def parse_override(text: str) -> tuple[str, Any]:
-    """``"sweep.n_trials=20000"`` → ``("sweep.n_trials", 20000)`` (value parsed as YAML)."""
+    """``"sweep.n_trials=20000"`` → ``("sweep.n_trials", 20000)`` (value parsed as YAML 1.2)."""
     if "=" not in text:
         raise ConfigError(f"override {text!r}: expected KEY=VALUE, e.g. sweep.n_trials=20000")
     key, raw = text.split("=", 1)
     if not key:
         raise ConfigError(f"override {text!r}: empty key")
     try:
-        return key, yaml.safe_load(raw)
+        return key, _yaml(raw)
     except yaml.YAMLError as e:
         raise ConfigError(f"{key}: cannot parse value {raw!r}: {e}") from None
 
 
-def from_dict(data: dict | None, overrides: list[str] = ()) -> Config:
-    """Build a :class:`Config` from a mapping plus dotted overrides."""
+# --------------------------------------------------------------------------- which command reads what
+
+#: command -> section -> None (every key) or the keys it reads. A key set in a section that the
+#: command does not read is an error naming it (nothing is silently ignored), and the run folder's
+#: config.yaml records only what was read.
+USES: dict[str, dict[str, frozenset | None]] = {
+    "run": dict(camera=None, target=None, trial=None, loop=None, control=None, plant=None, output=None),
+    "sweep": dict(camera=None, target=None, loop=None, control=None, plant=None, sweep=None, output=None),
+    "reproduce": dict(loop=None, control=None, plant=None, output=None,
+                      trial=frozenset({"noise_px", "seed"})),
+    "worst-case": dict(camera=None, target=None, loop=None, control=None, plant=None, output=None,
+                       trial=frozenset({"start_rotvec_deg", "start_trans_m", "noise_px", "seed"})),
+}
+
+
+def _check_uses(data: dict, command: str) -> None:
+    uses = USES[command]
+    for section, value in data.items():
+        if section not in uses:
+            if section in {f.name for f in dataclasses.fields(Config)}:
+                readers = [c for c, u in USES.items() if section in u]
+                _fail(str(section), f"`jvs {command}` does not read this section (it is for "
+                      f"{', '.join('`jvs ' + c + '`' for c in readers)}); remove it or use that command")
+            continue  # unknown sections fail in _build with the list of known ones
+        keys = uses[section]
+        if keys is not None and isinstance(value, dict):
+            for k in value:
+                if k not in keys:
+                    _fail(f"{section}.{k}", f"`jvs {command}` does not read this key (it reads "
+                          f"{', '.join(f'{section}.{x}' for x in sorted(keys))}); remove it")
+
+
+def from_dict(data: dict | None, overrides: list[str] = (), command: str | None = None) -> Config:
+    """Build a :class:`Config` from a mapping plus dotted overrides.
+
+    Args:
+      data: the nested mapping (a parsed YAML file).
+      overrides: ``KEY=VALUE`` strings applied on top.
+      command: if given, a key in a section that this command of :data:`USES` does not read is
+        an error.
+    """
     data = {} if data is None else data
     if not isinstance(data, dict):
         raise ConfigError(f"config must be a mapping at the top level, got {type(data).__name__}")
-    import copy
-
     data = copy.deepcopy(data)
     for o in overrides:
         key, value = parse_override(o)
         _set_dotted(data, key, value)
+    if command is not None:
+        _check_uses(data, command)
     return _build(Config, data, "")
 
 
-def load(path: str, overrides: list[str] = ()) -> Config:
+def merge(base: dict, top: dict) -> dict:
+    """``top`` over ``base``, section by section (a new dict)."""
+    out = copy.deepcopy(base)
+    for k, v in (top or {}).items():
+        out[k] = merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else copy.deepcopy(v)
+    return out
+
+
+def load(path: str, overrides: list[str] = (), command: str | None = None) -> Config:
     """Read a YAML config file; raises :class:`ConfigError` for every user error."""
+    return from_dict(read_yaml(path), overrides, command)
+
+
+def read_yaml(path: str):
+    """The parsed YAML of a config file (YAML 1.2 numbers); ConfigError for a missing or bad file."""
     try:
         with open(path) as f:
-            data = yaml.safe_load(f)
+            return _yaml(f)
     except FileNotFoundError:
         raise ConfigError(f"config file not found: {path}") from None
+    except IsADirectoryError:
+        raise ConfigError(f"config path is a folder, not a file: {path}") from None
     except yaml.YAMLError as e:
         raise ConfigError(f"{path}: not valid YAML: {e}") from None
-    return from_dict(data, overrides)
 
 
-def to_dict(cfg) -> dict:
-    """A plain mapping of a config (for the run folder's resolved ``config.yaml``)."""
+def to_dict(cfg: Config, command: str | None = None) -> dict:
+    """A plain mapping of a config (the run folder's resolved ``config.yaml``); with ``command``
+    only what that command reads."""
 
     def conv(v):
         if isinstance(v, sampling.Range):
             return v.low if v.low == v.high else [v.low, v.high]
         if dataclasses.is_dataclass(v):
             return {f.name: conv(getattr(v, f.name)) for f in dataclasses.fields(v)}
+        if isinstance(v, dict):
+            return {k: conv(x) for k, x in v.items()}
         if isinstance(v, tuple):
             return [conv(x) for x in v]
         return v
 
-    return conv(cfg)
+    out = conv(cfg)
+    if command is not None:
+        uses = USES[command]
+        out = {s: (v if uses[s] is None else {k: x for k, x in v.items() if k in uses[s]})
+               for s, v in out.items() if s in uses}
+    return out
 
 
 # --------------------------------------------------------------------------- building the objects
+
+
+@dataclasses.dataclass(frozen=True)
+class Setup:
+    """What a config builds: everything a trial needs but the trial itself."""
+
+    scene: Any
+    plant: Any
+    gains: Any
+    loop: LoopConfig
 
 
 def build_scene(cfg: Config, dtype=None):
@@ -407,50 +505,16 @@ def build_scene(cfg: Config, dtype=None):
     )
 
 
-def build_loop_config(cfg: Config, keep_trajectory: bool = False):
-    from jvs import loop
-
-    return loop.LoopConfig(
-        estimator=cfg.estimator.kind,
-        max_steps=cfg.stop.max_steps,
-        dt=cfg.stop.dt,
-        samples_per_edge=cfg.estimator.samples_per_edge,
-        stop_d_px=cfg.stop.d_px,
-        stop_theta_deg=cfg.stop.theta_deg,
-        keep_trajectory=keep_trajectory,
-        oracle_noise=cfg.estimator.oracle_noise_rad,
-        early_exit=cfg.stop.early_exit,
-    )
-
-
 def build_gains(cfg: Config, dtype=None):
+    """The gains pytree of ``loop.law`` from the ``control`` section."""
     import jax.numpy as jnp
 
     from jvs import control
 
     dtype = dtype or jnp.float32
-    c = cfg.control
-    if c.law == "ibvs":
-        return control.IBVSGains(jnp.asarray(c.k_ibvs, dtype), jnp.asarray(c.z_goal_m, dtype), c.interaction)
-    return control.Gains(jnp.asarray(c.k_omega, dtype), jnp.asarray(c.k_v, dtype), c.literal)
-
-
-def build_trial(cfg: Config, scene):
-    """The single :class:`jvs.loop.Trial` of the ``trial`` section."""
-    from jvs import loop
-
-    t = cfg.trial
-    dtype = scene.camera.a.dtype
-    return loop.make_trial(
-        a_est=scene.camera.a if t.a_est is None else np.asarray(t.a_est),
-        start_rotvec=np.deg2rad(t.start_rotvec_deg),
-        start_trans=t.start_trans_m,
-        r_tilde_rotvec=np.deg2rad(t.mount_rotvec_deg),
-        t_tilde=t.mount_trans_m,
-        noise_px=t.noise_px,
-        seed=t.seed,
-        gains=build_gains(cfg, dtype),
-        dtype=dtype,
+    default = control.LAWS[cfg.loop.law].default_gains(dtype)
+    return dataclasses.replace(
+        default, **{k: (jnp.asarray(v, dtype) if isinstance(v, float) else v) for k, v in cfg.control.items()}
     )
 
 
@@ -461,15 +525,17 @@ def build_plant(cfg: Config, scene):
     kind = cfg.plant.kind
     if kind == "kinematic":
         return KinematicPlant()
-    from jvs.plants import arm
-
     dtype = scene.camera.a.dtype
     if kind == "arm":
+        from jvs.plants import arm
+
         return arm.make_kinematic_arm(scene.goal_camera, latency=cfg.plant.latency, dtype=dtype)
+    from jvs.plants import mjx_arm
+
     try:
-        return arm.make_mjx_arm(
+        return mjx_arm.make_mjx_arm(
             scene.goal_camera,
-            control_dt=cfg.stop.dt,
+            control_dt=cfg.loop.dt,
             timestep=cfg.plant.physics_dt,
             latency=cfg.plant.latency,
             dtype=dtype,
@@ -478,13 +544,48 @@ def build_plant(cfg: Config, scene):
         raise ConfigError(f"plant: {e}") from None
 
 
-def check_reachable(cfg: Config, plant, scene, trials) -> None:
-    """For arm plants, refuse trials whose start tool pose the arm cannot reach."""
-    if cfg.plant.kind == "kinematic":
-        return
-    from jvs.plants import arm
+def build(cfg: Config, dtype=None) -> Setup:
+    """Scene, plant, gains and loop settings of a config: the one sequence every command and
+    experiment uses."""
+    scene = build_scene(cfg, dtype)
+    gains = build_gains(cfg, scene.camera.a.dtype)
+    return Setup(scene=scene, plant=build_plant(cfg, scene), gains=gains, loop=cfg.loop)
 
+
+def build_trial(cfg: Config, setup: Setup):
+    """The single :class:`jvs.loop.Trial` of the ``trial`` section."""
+    from jvs import loop
+
+    t = cfg.trial
+    a = setup.scene.camera.a
+    return loop.make_trial(
+        a_est=a if t.a_est is None else np.asarray(t.a_est),
+        start_rotvec=np.deg2rad(t.start_rotvec_deg),
+        start_trans=t.start_trans_m,
+        r_tilde_rotvec=np.deg2rad(t.r_tilde_rotvec_deg),
+        t_tilde=t.t_tilde_m,
+        noise_px=t.noise_px,
+        seed=t.seed,
+        gains=setup.gains,
+        dtype=a.dtype,
+    )
+
+
+def check_reachable(setup: Setup, trials) -> None:
+    """For arm plants, refuse trials (one or a batch) whose start tool pose the arm cannot reach."""
+    import jax
+
+    from jvs import loop
+    from jvs.plants.arm import ArmBase
+    from jvs.plants.reach import check_reachable as check
+
+    if not isinstance(setup.plant, ArmBase):
+        return
+    batched = jax.numpy.ndim(trials.noise_px) == 1
+    starts = jax.jit(jax.vmap(loop.start_tool_pose, in_axes=(None, 0)))(
+        setup.scene, trials if batched else jax.tree.map(lambda x: x[None], trials)
+    )
     try:
-        arm.check_trials(plant, scene, trials)
+        check(setup.plant, starts, what="trial start")
     except ValueError as e:
         raise ConfigError(f"trial: {e}") from None

@@ -1,4 +1,9 @@
-"""Control laws as pure functions ``law(gains, estimate) -> twist`` (paper eqs 9–10).
+"""Control laws as pure functions ``law(gains, ctx, current, est) -> twist`` (paper eqs 9–10).
+
+Every law has that one signature (single example): ``gains`` its own parameter pytree, ``ctx``
+the trial's :class:`jvs.epipolar.Context` (``a_est``, the goal image), ``current`` the current
+image's measurement and ``est`` the estimator's :class:`jvs.epipolar.Estimate`. :data:`LAWS` lists
+them by name; a new law is one function plus one line there.
 
 The commanded twist ``(ω_r, v_r)`` is a body twist of the frame the controller believes is the
 camera, i.e. the robot's tool frame; the true camera moves by ``Ad(R̃, T̃)`` of it (eq 11).
@@ -15,11 +20,15 @@ is no longer sign-definite (see ``docs/control.md``).
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Callable
+from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
 
-from jvs.epipolar import Estimate
+from jvs import stability
+from jvs.camera import Measurement
+from jvs.epipolar import Context, Estimate
 
 
 @jax.tree_util.register_dataclass
@@ -43,11 +52,12 @@ class Gains:
         return Gains(jnp.asarray(2.0, dtype), jnp.asarray(3e-4, dtype), literal)
 
 
-def pose_control(gains: Gains, est: Estimate) -> jax.Array:
+def pose_control(gains: Gains, ctx: Context, current: Measurement, est: Estimate) -> jax.Array:
     """Taylor–Ostrowski pose control.
 
     Args:
       gains: the gains.
+      ctx, current: the trial's context and the current image (unused: the law reads the estimate).
       est: the relative-orientation estimate (pixels and ``a_est`` only).
 
     Returns:
@@ -100,22 +110,22 @@ def _interaction_matrix(m: jax.Array, z) -> jax.Array:
     return jnp.stack([row_u, row_v], axis=1).reshape(-1, 6)
 
 
-def ibvs_control(gains: IBVSGains, x_current: jax.Array, x_target: jax.Array, a_est: jax.Array) -> jax.Array:
+def ibvs_control(gains: IBVSGains, ctx: Context, current: Measurement, est: Estimate) -> jax.Array:
     """``(v, ω) = −λ L⁺ (s − s*)`` on the corners, normalised by ``a_est``.
 
     Args:
       gains: IBVS gains.
-      x_current, x_target: (N, 2) pixels of the corners in the current and the target image.
-      a_est: (3, 3) believed intrinsics (affine inverse: last row (0, 0, 1)).
+      ctx: the trial's context: ``a_est⁻¹`` (affine: last row (0, 0, 1)) and the goal image's
+        corners (the desired features s*).
+      current: the current image; its (N, 2) corners are s.
+      est: unused (IBVS needs no pose estimate).
 
     Returns:
       (6,) commanded body twist ``(ω, v)`` of the tool frame (jvs order: angular first).
     """
-    from jvs import lie
-
-    a_inv = lie.inv3(a_est)
-    s = x_current @ a_inv[:2, :2].T + a_inv[:2, 2]
-    s_star = x_target @ a_inv[:2, :2].T + a_inv[:2, 2]
+    a_inv = ctx.a_est_inv
+    s = current.corners @ a_inv[:2, :2].T + a_inv[:2, 2]
+    s_star = ctx.goal.corners @ a_inv[:2, :2].T + a_inv[:2, 2]
     if gains.interaction == "desired":
         lmat = _interaction_matrix(s_star, gains.z_goal)
     elif gains.interaction == "current":
@@ -126,3 +136,35 @@ def ibvs_control(gains: IBVSGains, x_current: jax.Array, x_target: jax.Array, a_
     # L⁺ e by the normal equations (L has full column rank for ≥ 3 non-collinear points).
     xi = -gains.k * jnp.linalg.solve(lmat.T @ lmat, lmat.T @ err)  # (v, ω)
     return jnp.concatenate([xi[3:], xi[:3]])
+
+
+# --------------------------------------------------------------------------- registry
+
+
+def _pose_gamma_bound(gains: Gains, a_true, a_est, r_tilde, t_tilde, points_goal) -> jax.Array:
+    return stability.gamma_bound(a_true, a_est, r_tilde, t_tilde, points_goal, gains.k_omega, gains.k_v)
+
+
+class Law(NamedTuple):
+    """A control law: ``command(gains, ctx, current, est) -> (6,) twist`` on a single example.
+
+    Attributes:
+      command: the law.
+      gains_type: the pytree type of its gains (checked when a trial is traced).
+      default_gains: ``default_gains(dtype) -> gains``.
+      gamma_bound: optional ``(gains, a_true, a_est, r_tilde, t_tilde, points_goal) -> ()``, the
+        eq 14 bound on γ for this law; None where the law has no such theory (NaN in sweeps).
+    """
+
+    command: Callable[[Any, Context, Measurement, Estimate], jax.Array]
+    gains_type: type
+    default_gains: Callable[..., Any]
+    gamma_bound: Callable[..., jax.Array] | None = None
+
+
+#: Name → law. A new law is one function of the signature above plus one line here.
+LAWS: dict[str, Law] = {
+    "taylor_ostrowski": Law(pose_control, Gains, Gains.default, _pose_gamma_bound),
+    "ibvs": Law(ibvs_control, IBVSGains, IBVSGains.default),
+}
+

@@ -21,6 +21,7 @@ import os
 import jax
 import numpy as np
 
+from jvs import store
 from jvs import sweep as sweep_mod
 
 
@@ -69,10 +70,8 @@ def run_share(plant, scene, trials, cfg, out_dir: str, process_index: int, proce
     sub = os.path.join(out_dir, f"process_{process_index:04d}")
     os.makedirs(sub, exist_ok=True)
     metrics = sweep_mod.sweep(plant, scene, share, cfg, out_dir=sub, devices=jax.local_devices(), **kwargs)
-    tmp = os.path.join(sub, "share.json.tmp")
-    with open(tmp, "w") as f:
-        json.dump(dict(n=n, start=start, stop=stop, process_count=process_count), f)
-    os.replace(tmp, os.path.join(sub, "share.json"))  # written last: marks the block complete
+    # written last: marks the block complete
+    store.save_json(os.path.join(sub, "share.json"), dict(n=n, start=start, stop=stop, process_count=process_count))
     return metrics
 
 

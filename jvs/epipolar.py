@@ -16,13 +16,19 @@ camera now (current image); ``P1 = R P2 + T``.
   ``t_current = ÃRᵀT/‖ÃRᵀT‖`` (from the current image's epipole, frame 2), signs fixed by
   cheirality.
 
-GPU-safe and differentiable: no ``jnp.linalg.eig``; null vectors come from cross products or the
-``eigh`` of small symmetric matrices.
+GPU-safe and differentiable: no ``jnp.linalg.eig`` and no cuSOLVER call; null vectors come from
+cross products, closed-form 3×3 algebra, or inverse iteration on small Gram matrices.
+
+Estimators share one signature, ``estimate(ctx, current, key) -> Estimate``, and are listed by
+name in :data:`ESTIMATORS`; :class:`Context` holds what a trial computes once (``a_est⁻¹``, the
+goal image's rays and vanishing points).
 """
 
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Callable
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -318,9 +324,14 @@ def translation_directions(
         direction *away from* the goal, as seen in the current camera.
     """
     a_inv = lie.inv3(a_est)
-    m = _det1(a_inv @ h_inf @ a_est)
     m1 = cam.homogeneous(x_target) @ a_inv.T
     m2 = cam.homogeneous(x_current) @ a_inv.T
+    return _translation_directions(f, h_inf, a_est, a_inv, m1, m2)
+
+
+def _translation_directions(f, h_inf, a_est, a_inv, m1, m2):
+    """:func:`translation_directions` on normalised rays ``m1``, ``m2`` (N, 3) and a known ``a_est⁻¹``."""
+    m = _det1(a_inv @ h_inf @ a_est)
     e_target, e_current = epipoles(f)
     u1 = lie.normalize(a_inv @ e_target)
     u2 = lie.normalize(a_inv @ e_current)
@@ -347,7 +358,7 @@ def disparity(h_inf: jax.Array, x_current: jax.Array, x_target: jax.Array) -> ja
     return lie.safe_norm((derotate(h_inf, x_current) - x_target).reshape(-1))
 
 
-# --------------------------------------------------------------------------- measurements and estimators
+# --------------------------------------------------------------------------- estimators: one signature
 
 
 @jax.tree_util.register_dataclass
@@ -374,6 +385,72 @@ class Estimate:
     ok: jax.Array
 
 
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class Truth:
+    """The true relative pose and intrinsics, handed only to estimators that declare
+    ``reads_truth`` (the oracle, an analysis tool).
+
+    Attributes:
+      rel: pose of the current camera (frame 2) in the goal camera (frame 1).
+      a_true: (3, 3) true intrinsics A.
+      noise: () standard deviation (rad) of the oracle's rotation and direction perturbation.
+    """
+
+    rel: lie.Pose
+    a_true: jax.Array
+    noise: jax.Array
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class Context:
+    """What a trial's estimator and law know before the first step, computed once per trial.
+
+    Attributes:
+      a_est: (3, 3) believed intrinsics.
+      a_est_inv: (3, 3) its inverse.
+      goal: the target (goal) image's measurement.
+      goal_rays: (N, 3) normalised rays ``a_est⁻¹ (u, v, 1)`` of the goal image's corners.
+      goal_vps: (K, 3) unit vanishing points of the goal image (pixel coordinates), or None for a
+        target without line structure.
+      lines_by_direction: static (K, L) edge indices of each line direction (the target's).
+      truth: the true relative pose, set per step by the loop only for an estimator that
+        declares ``reads_truth``; None otherwise.
+    """
+
+    a_est: jax.Array
+    a_est_inv: jax.Array
+    goal: cam.Measurement
+    goal_rays: jax.Array
+    goal_vps: jax.Array | None
+    lines_by_direction: tuple = dataclasses.field(metadata=dict(static=True))
+    truth: Truth | None = None
+
+
+def make_context(a_est: jax.Array, goal: cam.Measurement, lines_by_direction=()) -> Context:
+    """The per-trial :class:`Context` of a believed ``a_est`` and a goal image (single example).
+
+    Args:
+      a_est: (3, 3) believed intrinsics.
+      goal: the goal image's measurement.
+      lines_by_direction: the target's static edge grouping (:class:`jvs.targets.Target`);
+        empty for a target without lines (no vanishing points).
+    """
+    a_inv = lie.inv3(a_est)
+    lines = tuple(tuple(row) for row in lines_by_direction)
+    # The target image does not change: its vanishing points are computed once per trial.
+    vps = vanishing_points(goal.edge_samples, lines, a_inv) if lines else None
+    return Context(
+        a_est=a_est,
+        a_est_inv=a_inv,
+        goal=goal,
+        goal_rays=cam.homogeneous(goal.corners) @ a_inv.T,
+        goal_vps=vps,
+        lines_by_direction=lines,
+    )
+
+
 def vanishing_points(samples: jax.Array, lines_by_direction, conditioner: jax.Array) -> jax.Array:
     """Fit a line to each edge's samples and intersect each direction's lines.
 
@@ -393,13 +470,14 @@ def vanishing_points(samples: jax.Array, lines_by_direction, conditioner: jax.Ar
     return lie.normalize(v_cond @ lie.inv3(conditioner).T)
 
 
-def _finish(h_inf, f, a_est, current: cam.Measurement, target: cam.Measurement, theta, axis, t1, t2) -> Estimate:
-    d = disparity(h_inf, current.corners, target.corners)
+def _finish(ctx: Context, current: cam.Measurement, h_inf, theta, axis, t1, t2, f=None) -> Estimate:
+    """d(T) and the degeneracy flag; a degenerate estimate is replaced by zeros (never NaN)."""
+    d = disparity(h_inf, current.corners, ctx.goal.corners)
     leaves = (h_inf, theta, axis, t1, t2, d)
     ok = jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in leaves]))
     if f is not None:
         ok = ok & jnp.all(jnp.isfinite(f))
-    clean = lambda x: jnp.where(ok, x, jnp.zeros_like(x))  # noqa: E731
+    clean = lambda x: jnp.where(ok, x, jnp.zeros_like(x))
     return Estimate(
         h_inf=jnp.where(ok, h_inf, jnp.eye(3, dtype=h_inf.dtype)),
         theta=clean(theta),
@@ -411,33 +489,28 @@ def _finish(h_inf, f, a_est, current: cam.Measurement, target: cam.Measurement, 
     )
 
 
-def estimate_vanishing(
-    current: cam.Measurement,
-    target: cam.Measurement,
-    a_est: jax.Array,
-    lines_by_direction,
-    v_target: jax.Array | None = None,
-) -> Estimate:
+def _directions(ctx: Context, current: cam.Measurement, f: jax.Array, h_inf: jax.Array):
+    """θ, axis and both translation directions from F and H∞ (shared by the F-based estimators)."""
+    theta, axis = rotation_from_h_infinity(h_inf, ctx.a_est)
+    m2 = cam.homogeneous(current.corners) @ ctx.a_est_inv.T
+    t1, t2 = _translation_directions(f, h_inf, ctx.a_est, ctx.a_est_inv, ctx.goal_rays, m2)
+    return theta, axis, t1, t2
+
+
+def estimate_vanishing(ctx: Context, current: cam.Measurement, key: jax.Array) -> Estimate:
     """The paper's pipeline: F by the eight-point algorithm, H∞ from vanishing points.
 
     Args:
-      current, target: measurements of the current and the target image.
-      a_est: (3, 3) believed intrinsics (used only to condition and to read θ, axis, direction).
-      lines_by_direction: the target's static edge grouping (:class:`jvs.targets.Target`).
-      v_target: optional (K, 3) vanishing points of the target image, as
-        ``vanishing_points(target.edge_samples, lines_by_direction, inv(a_est))`` returns them;
-        a loop computes them once instead of at every step.
+      ctx: the trial's context (``a_est``, goal image, its vanishing points).
+      current: the current image's measurement.
+      key: unused (the estimator is deterministic); part of the one estimator signature.
     """
-    cond = lie.inv3(a_est)
-    v_cur = vanishing_points(current.edge_samples, lines_by_direction, cond)
-    if v_target is None:
-        v_target = vanishing_points(target.edge_samples, lines_by_direction, cond)
-    v_tgt = v_target
-    h_inf = h_infinity_from_vanishing_points(v_cur, v_tgt, conditioner=cond)
-    f = fundamental_matrix(target.corners, current.corners)
-    theta, axis = rotation_from_h_infinity(h_inf, a_est)
-    t1, t2 = translation_directions(f, h_inf, a_est, target.corners, current.corners)
-    return _finish(h_inf, f, a_est, current, target, theta, axis, t1, t2)
+    if ctx.goal_vps is None:
+        raise ValueError("the vanishing estimator needs a target with line directions (lines_by_direction)")
+    v_cur = vanishing_points(current.edge_samples, ctx.lines_by_direction, ctx.a_est_inv)
+    h_inf = h_infinity_from_vanishing_points(v_cur, ctx.goal_vps, conditioner=ctx.a_est_inv)
+    f = fundamental_matrix(ctx.goal.corners, current.corners)
+    return _finish(ctx, current, h_inf, *_directions(ctx, current, f, h_inf), f=f)
 
 
 def rotation_from_essential(
@@ -452,12 +525,16 @@ def rotation_from_essential(
     Returns:
       (3, 3) rotation R (frame 2 in frame 1) as this pipeline believes it.
     """
-    e = a_est.T @ f @ a_est
-    e = e * jnp.sqrt(2.0) / jnp.linalg.norm(e)  # ‖J(t) R‖_F² = 2 for unit t
-    t = _null_vector_by_cross(e.T)  # tᵀ E = 0
     a_inv = lie.inv3(a_est)
     m1 = cam.homogeneous(x_target) @ a_inv.T
     m2 = cam.homogeneous(x_current) @ a_inv.T
+    return _rotation_from_essential(f, a_est, m1, m2)
+
+
+def _rotation_from_essential(f, a_est, m1, m2) -> jax.Array:
+    e = a_est.T @ f @ a_est
+    e = e * jnp.sqrt(2.0) / jnp.linalg.norm(e)  # ‖J(t) R‖_F² = 2 for unit t
+    t = _null_vector_by_cross(e.T)  # tᵀ E = 0
 
     def candidate(sign):
         r = _cofactor(e) - sign * lie.hat(t) @ e
@@ -472,49 +549,57 @@ def rotation_from_essential(
     return jnp.where(score_a >= score_b, r_a, r_b)
 
 
-def estimate_essential(current: cam.Measurement, target: cam.Measurement, a_est: jax.Array, lines_by_direction=None) -> Estimate:
-    """A calibrated pipeline under calibration error: H∞ = a_est R_E a_est⁻¹ from E."""
-    f = fundamental_matrix(target.corners, current.corners)
-    r = rotation_from_essential(f, a_est, target.corners, current.corners)
-    h_inf = _det1(a_est @ r @ lie.inv3(a_est))
-    theta, axis = rotation_from_h_infinity(h_inf, a_est)
-    t1, t2 = translation_directions(f, h_inf, a_est, target.corners, current.corners)
-    return _finish(h_inf, f, a_est, current, target, theta, axis, t1, t2)
+def estimate_essential(ctx: Context, current: cam.Measurement, key: jax.Array) -> Estimate:
+    """A calibrated pipeline under calibration error: ``H∞ = a_est R_E a_est⁻¹`` from E."""
+    f = fundamental_matrix(ctx.goal.corners, current.corners)
+    m2 = cam.homogeneous(current.corners) @ ctx.a_est_inv.T
+    r = _rotation_from_essential(f, ctx.a_est, ctx.goal_rays, m2)
+    h_inf = _det1(ctx.a_est @ r @ ctx.a_est_inv)
+    return _finish(ctx, current, h_inf, *_directions(ctx, current, f, h_inf), f=f)
 
 
-@jax.tree_util.register_dataclass
-@dataclasses.dataclass(frozen=True)
-class Truth:
-    """The true relative pose and intrinsics, given only to the oracle estimator.
+def estimate_oracle(ctx: Context, current: cam.Measurement, key: jax.Array) -> Estimate:
+    """True H∞ and epipole directions, optionally perturbed: the estimator for analysis only.
 
-    Attributes:
-      rel: pose of the current camera (frame 2) in the goal camera (frame 1).
-      a_true: (3, 3) true intrinsics A.
-      key: PRNG key for the oracle's noise.
-      noise: () standard deviation (rad) of the rotation and direction perturbation.
+    Reads ``ctx.truth`` (set by the loop because :data:`ESTIMATORS` marks it ``reads_truth``).
     """
-
-    rel: lie.Pose
-    a_true: jax.Array
-    key: jax.Array
-    noise: jax.Array
-
-
-def estimate_oracle(current: cam.Measurement, target: cam.Measurement, a_est: jax.Array, truth: Truth) -> Estimate:
-    """True H∞ and epipole directions, optionally perturbed: the estimator for analysis only."""
-    k1, k2, k3 = jax.random.split(truth.key, 3)
+    truth = ctx.truth
+    if truth is None:
+        raise ValueError("the oracle estimator needs ctx.truth (the loop sets it for reads_truth estimators)")
+    k1, k2, k3 = jax.random.split(key, 3)
     dt = truth.rel.rot.dtype
     r = lie.so3_exp(truth.noise * jax.random.normal(k1, (3,), dt)) @ truth.rel.rot
     a = truth.a_true
     h_inf = _det1(a @ r @ lie.inv3(a))
-    theta, axis = rotation_from_h_infinity(h_inf, a_est)
-    a_t = cam.a_tilde(a, a_est)
+    theta, axis = rotation_from_h_infinity(h_inf, ctx.a_est)
+    a_t = cam.a_tilde(a, ctx.a_est)
     t = truth.rel.trans
     t1 = lie.normalize(lie.normalize(a_t @ t) + truth.noise * jax.random.normal(k2, (3,), dt))
     t2 = lie.normalize(
         lie.normalize(a_t @ (truth.rel.rot.T @ t)) + truth.noise * jax.random.normal(k3, (3,), dt)
     )
-    return _finish(h_inf, None, a_est, current, target, theta, axis, t1, t2)
+    return _finish(ctx, current, h_inf, theta, axis, t1, t2)
 
 
-ESTIMATORS = ("vanishing", "essential", "oracle")
+class Estimator(NamedTuple):
+    """An estimator: ``estimate(ctx, current, key) -> Estimate`` on a single example.
+
+    Attributes:
+      estimate: the function.
+      reads_truth: the loop hands it the true relative pose in ``ctx.truth`` (analysis only).
+      needs_lines: it needs the target's line directions (vanishing points).
+      min_points: corners it needs (8 for the eight-point F).
+    """
+
+    estimate: Callable[[Context, cam.Measurement, jax.Array], Estimate]
+    reads_truth: bool = False
+    needs_lines: bool = False
+    min_points: int = 0
+
+
+#: Name → estimator. A new estimator is one function of the signature above plus one line here.
+ESTIMATORS: dict[str, Estimator] = {
+    "vanishing": Estimator(estimate_vanishing, needs_lines=True, min_points=8),
+    "essential": Estimator(estimate_essential, min_points=8),
+    "oracle": Estimator(estimate_oracle, reads_truth=True),
+}

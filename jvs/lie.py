@@ -15,6 +15,7 @@ double-``where`` trick so that both values and reverse-mode gradients stay finit
 from __future__ import annotations
 
 import dataclasses
+import functools
 
 import jax
 import jax.numpy as jnp
@@ -156,10 +157,6 @@ class Pose:
     def identity(dtype=jnp.float32) -> "Pose":
         return Pose(jnp.eye(3, dtype=dtype), jnp.zeros(3, dtype=dtype))
 
-    @staticmethod
-    def from_rotvec_trans(rotvec: jax.Array, trans: jax.Array) -> "Pose":
-        return Pose(so3_exp(rotvec), trans)
-
     def compose(self, other: "Pose") -> "Pose":
         """``self ∘ other``: if self is B in A and other is C in B, the result is C in A."""
         return Pose(self.rot @ other.rot, self.rot @ other.trans + self.trans)
@@ -234,6 +231,24 @@ def pose_error(a: Pose, b: Pose) -> tuple[jax.Array, jax.Array]:
 #
 # Batched LAPACK calls on tiny matrices cost microseconds each on a CPU; these closed forms are
 # plain arithmetic that XLA fuses and vectorises across a vmapped batch (CPU and GPU alike).
+
+
+def full_precision(fn):
+    """Trace ``fn`` with full-precision float32 matrix products (``"highest"``).
+
+    On GPUs JAX's default lets products run in TF32 (10-bit mantissa), far too coarse for the
+    eight-point and DLT Grams: 5.5 % of trials converged instead of 99.6 % on an H100
+    (``experiments/gpu_precision_check.py``). The setting is read when an op is traced, so this
+    scope holds wherever ``fn`` is called or jitted from, without touching the process-wide
+    default. On a CPU it changes nothing.
+    """
+
+    @functools.wraps(fn)
+    def wrapped(*args, **kwargs):
+        with jax.default_matmul_precision("highest"):
+            return fn(*args, **kwargs)
+
+    return wrapped
 
 
 def det3(m: jax.Array) -> jax.Array:

@@ -12,13 +12,16 @@ Only the metrics (errors, Lyapunov function) read the true pose; the controller 
 from __future__ import annotations
 
 import dataclasses
-from typing import Any
+import functools
+from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
 
 from jvs import camera as cam
-from jvs import control, epipolar, lie, outcomes, stability
+from jvs import control, epipolar, lie, stability
+from jvs.outcomes import Outcome
+from jvs.plants.base import Plant
 from jvs.targets import Target
 
 
@@ -59,12 +62,23 @@ class Trial:
     gains: control.Gains
 
 
+_LOOP_FIELDS = (
+    "estimator", "law", "max_steps", "dt", "samples_per_edge", "stop_d_px", "stop_theta_deg", "gamma",
+    "keep_trajectory", "oracle_noise", "early_exit",
+)
+
+
+@functools.partial(jax.tree_util.register_dataclass, data_fields=[], meta_fields=list(_LOOP_FIELDS))
 @dataclasses.dataclass(frozen=True)
 class LoopConfig:
-    """Static settings of the loop (hashable; a change recompiles).
+    """Static settings of the loop: a pytree with no leaves, so ``jax.jit(run_trial)`` treats it
+    as static (hashable; a change recompiles).
 
     Attributes:
-      estimator: "vanishing" (the paper's), "essential" or "oracle" (analysis only).
+      estimator: a name of :data:`jvs.epipolar.ESTIMATORS` ("vanishing" (the paper's),
+        "essential", "oracle" (analysis only)).
+      law: a name of :data:`jvs.control.LAWS` ("taylor_ostrowski", "ibvs"); the trial's gains
+        must be of that law's gains type.
       max_steps: step limit.
       dt: control period (s).
       samples_per_edge: image samples per edge for the line fits (≥ 2: the corners).
@@ -80,6 +94,7 @@ class LoopConfig:
     """
 
     estimator: str = "vanishing"
+    law: str = "taylor_ostrowski"
     max_steps: int = 400
     dt: float = 0.04
     samples_per_edge: int = 8
@@ -91,21 +106,21 @@ class LoopConfig:
     early_exit: bool = False
 
     def __post_init__(self):
-        if self.estimator not in epipolar.ESTIMATORS:
-            raise ValueError(
-                f"estimator must be one of {epipolar.ESTIMATORS}, got {self.estimator!r}"
-            )
-        if self.max_steps < 1:
-            raise ValueError(f"max_steps must be ≥ 1, got {self.max_steps}")
-        if not self.dt > 0:
-            raise ValueError(f"dt must be > 0, got {self.dt}")
-        if self.samples_per_edge < 2:
-            raise ValueError(f"samples_per_edge must be ≥ 2, got {self.samples_per_edge}")
-        if self.stop_d_px < 0 or not 0 <= self.stop_theta_deg <= 180:
-            raise ValueError(
-                f"stop_d_px must be ≥ 0 and stop_theta_deg in [0, 180], got "
-                f"{self.stop_d_px}, {self.stop_theta_deg}"
-            )
+        checks = (
+            ("estimator", self.estimator in epipolar.ESTIMATORS, f"one of {list(epipolar.ESTIMATORS)}"),
+            ("law", self.law in control.LAWS, f"one of {list(control.LAWS)}"),
+            ("max_steps", isinstance(self.max_steps, int) and self.max_steps >= 1, "an integer ≥ 1"),
+            ("dt", self.dt > 0, "> 0"),
+            ("samples_per_edge", isinstance(self.samples_per_edge, int) and self.samples_per_edge >= 2,
+             "an integer ≥ 2 (the two corners)"),
+            ("stop_d_px", self.stop_d_px >= 0, "≥ 0"),
+            ("stop_theta_deg", 0 <= self.stop_theta_deg <= 180, "in [0, 180]"),
+            ("gamma", self.gamma >= 0, "≥ 0"),
+            ("oracle_noise", self.oracle_noise >= 0, "≥ 0"),
+        )
+        for name, ok, rule in checks:
+            if not ok:
+                raise ValueError(f"{name} must be {rule}, got {getattr(self, name)!r}")
 
 
 @jax.tree_util.register_dataclass
@@ -114,7 +129,7 @@ class Result:
     """Outcome and metrics of one trial (errors measured at the tool, as the paper did).
 
     Attributes:
-      outcome: () int32 code of :mod:`jvs.outcomes`.
+      outcome: () int32 code of :class:`jvs.outcomes.Outcome`.
       steps: () int32 control periods taken until the trial ended.
       rot_err_deg: () final tool rotation error (degrees).
       trans_err_mm: () final tool translation error (millimetres).
@@ -139,151 +154,218 @@ def goal_tool_pose(scene: Scene, calibration: cam.Calibration) -> lie.Pose:
     return scene.goal_camera.compose(cam.mount_pose(calibration).inverse())
 
 
-def _estimate(cfg, scene, trial, meas, goal_meas, goal_vps, cam_pose, key):
-    a_est = trial.calibration.a_est
-    lines = scene.target.lines_by_direction
-    if cfg.estimator == "vanishing":
-        return epipolar.estimate_vanishing(meas, goal_meas, a_est, lines, v_target=goal_vps)
-    if cfg.estimator == "essential":
-        return epipolar.estimate_essential(meas, goal_meas, a_est)
-    truth = epipolar.Truth(
-        rel=scene.goal_camera.inverse().compose(cam_pose),
-        a_true=scene.camera.a,
-        key=key,
-        noise=jnp.asarray(cfg.oracle_noise, a_est.dtype),
+def start_tool_pose(scene: Scene, trial: Trial) -> lie.Pose:
+    """The trial's initial tool pose in the world: ``trial.start`` after the goal tool pose."""
+    return goal_tool_pose(scene, trial.calibration).compose(trial.start)
+
+
+class LoopState(NamedTuple):
+    """The carry of the rollout (one trial).
+
+    Attributes:
+      plant: the plant's state.
+      done: () bool, the trial has ended (stopped or faulted).
+      outcome: () int32 :class:`jvs.outcomes.Outcome` (TIMEOUT until the trial ends otherwise).
+      steps: () int32 control periods taken.
+      lyap_rate_max, lyap_rate_min: () extremes of the Lyapunov function's rate so far.
+      d_last: () the last d(T) while running.
+    """
+
+    plant: Any
+    done: jax.Array
+    outcome: jax.Array
+    steps: jax.Array
+    lyap_rate_max: jax.Array
+    lyap_rate_min: jax.Array
+    d_last: jax.Array
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class Prepared:
+    """What a trial computes once before its first step.
+
+    Attributes:
+      mount: pose of the true camera in the tool frame (eq 11).
+      goal_tool: the goal tool pose in the world.
+      corners: (N, 3) world corners; ``samples`` (E, S, 3) world edge samples.
+      ctx: the estimator's and law's :class:`jvs.epipolar.Context` (``a_est``, goal image).
+      key_run: PRNG key of the per-step noise.
+      stop_theta: () the θ threshold of the stop rule (rad).
+    """
+
+    mount: lie.Pose
+    goal_tool: lie.Pose
+    corners: jax.Array
+    samples: jax.Array
+    ctx: epipolar.Context
+    key_run: jax.Array
+    stop_theta: jax.Array
+
+
+def prepare(scene: Scene, trial: Trial, cfg: LoopConfig) -> Prepared:
+    """The per-trial constants of :func:`run_trial`: the goal image and the estimator context."""
+    dtype = scene.target.corners.dtype
+    corners = scene.target.corners
+    samples = scene.target.edge_samples(cfg.samples_per_edge)
+    key_goal, key_run = jax.random.split(trial.key)
+    goal_meas = cam.observe(scene.camera, scene.goal_camera, corners, samples, key_goal, trial.noise_px)
+    return Prepared(
+        mount=cam.mount_pose(trial.calibration),
+        goal_tool=goal_tool_pose(scene, trial.calibration),
+        corners=corners,
+        samples=samples,
+        ctx=epipolar.make_context(trial.calibration.a_est, goal_meas, scene.target.lines_by_direction),
+        key_run=key_run,
+        stop_theta=jnp.deg2rad(jnp.asarray(cfg.stop_theta_deg, dtype)),
     )
-    return epipolar.estimate_oracle(meas, goal_meas, a_est, truth)
 
 
-def run_trial(plant, scene: Scene, trial: Trial, cfg: LoopConfig) -> Result:
+def _lyapunov(scene: Scene, prep: Prepared, tool: lie.Pose, gamma: float) -> jax.Array:
+    """Eq 12 at the true camera of a tool pose (a metric: reads the truth)."""
+    return stability.lyapunov(scene.goal_camera.inverse().compose(tool.compose(prep.mount)), gamma)
+
+
+def step(plant: Plant, scene: Scene, trial: Trial, cfg: LoopConfig, prep: Prepared, state: LoopState, i):
+    """One control period: image, estimate, command, move; the stop rule and faults.
+
+    Returns:
+      ``(state, out)``: the next :class:`LoopState` and the per-step dict of
+      ``cfg.keep_trajectory`` (None without).
+    """
+    estimator = epipolar.ESTIMATORS[cfg.estimator]
+    law = control.LAWS[cfg.law]
+    tool = plant.tool_pose(state.plant)
+    cam_pose = tool.compose(prep.mount)
+    k_img, k_est = jax.random.split(jax.random.fold_in(prep.key_run, i))
+    with jax.named_scope("observe"):
+        meas = cam.observe(scene.camera, cam_pose, prep.corners, prep.samples, k_img, trial.noise_px)
+    ctx = prep.ctx
+    if estimator.reads_truth:  # analysis-only estimators (the oracle) are handed the true pose
+        noise = jnp.asarray(cfg.oracle_noise, prep.corners.dtype)
+        ctx = dataclasses.replace(ctx, truth=epipolar.Truth(scene.goal_camera.inverse().compose(cam_pose),
+                                                            scene.camera.a, noise))
+    with jax.named_scope("estimate"):
+        est = estimator.estimate(ctx, meas, k_est)
+    with jax.named_scope("control"):
+        twist = law.command(trial.gains, ctx, meas, est)
+    twist_ok = jnp.all(jnp.isfinite(twist))
+    twist = jnp.where(twist_ok, twist, jnp.zeros_like(twist))
+
+    converged = (est.d < cfg.stop_d_px) & (est.theta <= prep.stop_theta)
+    code = jnp.where(
+        ~meas.valid,
+        Outcome.FEATURE_LOST,
+        jnp.where(~est.ok | ~twist_ok, Outcome.DEGENERATE, jnp.where(converged, Outcome.CONVERGED, -1)),
+    )
+    done = state.done
+    stops_now = ~done & (code >= 0)
+    moving = ~done & ~stops_now
+
+    with jax.named_scope("plant"):
+        new_plant = plant.step(state.plant, twist, cfg.dt)
+        new_tool = plant.tool_pose(new_plant)
+        fault = plant.fault(new_plant)
+    finite = jnp.all(jnp.isfinite(new_tool.rot)) & jnp.all(jnp.isfinite(new_tool.trans))
+    late_code = jnp.where(~finite, Outcome.NONFINITE, jnp.where(fault > 0, fault, -1))
+    faults_now = moving & (late_code >= 0)
+
+    lyap_now = _lyapunov(scene, prep, tool, cfg.gamma)
+    rate = (_lyapunov(scene, prep, new_tool, cfg.gamma) - lyap_now) / cfg.dt
+    keep = moving & ~faults_now
+    new_state = LoopState(
+        plant=jax.tree.map(lambda n, o: jnp.where(keep, n, o), new_plant, state.plant),
+        done=done | stops_now | faults_now,
+        outcome=jnp.where(stops_now, code, jnp.where(faults_now, late_code, state.outcome)),
+        steps=state.steps + moving.astype(jnp.int32),
+        lyap_rate_max=jnp.where(keep, jnp.maximum(state.lyap_rate_max, rate), state.lyap_rate_max),
+        lyap_rate_min=jnp.where(keep, jnp.minimum(state.lyap_rate_min, rate), state.lyap_rate_min),
+        d_last=jnp.where(done, state.d_last, est.d),
+    )
+    out = None
+    if cfg.keep_trajectory:
+        out = dict(
+            tool_rot=tool.rot,
+            tool_trans=tool.trans,
+            corners=meas.corners,
+            d=est.d,
+            theta_est=est.theta,
+            twist=twist,
+            lyapunov=lyap_now,
+            active=~done,
+        )
+    return new_state, out
+
+
+def initial_state(plant: Plant, scene: Scene, trial: Trial, prep: Prepared) -> LoopState:
+    """The carry at step 0; a plant fault at the start (e.g. unreachable) ends the trial there."""
+    dtype = scene.target.corners.dtype
+    state0 = plant.init(prep.goal_tool.compose(trial.start))
+    fault0 = plant.fault(state0)
+    return LoopState(
+        plant=state0,
+        done=fault0 > 0,
+        outcome=jnp.where(fault0 > 0, fault0, Outcome.TIMEOUT).astype(jnp.int32),
+        steps=jnp.int32(0),
+        lyap_rate_max=jnp.asarray(-jnp.inf, dtype),
+        lyap_rate_min=jnp.asarray(jnp.inf, dtype),
+        d_last=jnp.zeros((), dtype),
+    )
+
+
+@lie.full_precision
+def run_trial(plant: Plant, scene: Scene, trial: Trial, cfg: LoopConfig) -> Result:
     """Roll out one closed-loop trial.
 
     Args:
-      plant: a plant (:mod:`jvs.plants`), shared by all trials.
+      plant: a :class:`jvs.plants.base.Plant`, shared by all trials.
       scene: camera, target and goal.
-      trial: calibration, start, noise and key of this trial.
+      trial: calibration, start, noise, key and gains of this trial.
       cfg: static loop settings.
 
     Returns:
       The trial's :class:`Result`.
     """
-    dtype = scene.target.corners.dtype
-    mount = cam.mount_pose(trial.calibration)
-    goal_tool = goal_tool_pose(scene, trial.calibration)
-    corners = scene.target.corners
-    samples = scene.target.edge_samples(cfg.samples_per_edge)
-    key_goal, key_run = jax.random.split(trial.key)
-    goal_meas = cam.observe(scene.camera, scene.goal_camera, corners, samples, key_goal, trial.noise_px)
-    # The target image does not change: its vanishing points are computed once.
-    goal_vps = epipolar.vanishing_points(
-        goal_meas.edge_samples, scene.target.lines_by_direction, lie.inv3(trial.calibration.a_est)
-    )
-    stop_theta = jnp.deg2rad(jnp.asarray(cfg.stop_theta_deg, dtype))
-
-    def lyap(tool):
-        rel = scene.goal_camera.inverse().compose(tool.compose(mount))
-        return stability.lyapunov(rel, cfg.gamma)
-
-    def body(carry, i):
-        state, done, outcome, steps, rate_max, rate_min, d_last = carry
-        tool = plant.tool_pose(state)
-        cam_pose = tool.compose(mount)
-        k_img, k_est = jax.random.split(jax.random.fold_in(key_run, i))
-        meas = cam.observe(scene.camera, cam_pose, corners, samples, k_img, trial.noise_px)
-        est = _estimate(cfg, scene, trial, meas, goal_meas, goal_vps, cam_pose, k_est)
-        if isinstance(trial.gains, control.IBVSGains):  # static: the pytree type
-            twist = control.ibvs_control(trial.gains, meas.corners, goal_meas.corners, trial.calibration.a_est)
-        else:
-            twist = control.pose_control(trial.gains, est)
-        twist_ok = jnp.all(jnp.isfinite(twist))
-        twist = jnp.where(twist_ok, twist, jnp.zeros_like(twist))
-
-        converged = (est.d < cfg.stop_d_px) & (est.theta <= stop_theta)
-        code = jnp.where(
-            ~meas.valid,
-            outcomes.FEATURE_LOST,
-            jnp.where(~est.ok | ~twist_ok, outcomes.DEGENERATE, jnp.where(converged, outcomes.CONVERGED, -1)),
+    law = control.LAWS[cfg.law]
+    if not isinstance(trial.gains, law.gains_type):
+        raise ValueError(
+            f"law {cfg.law!r} needs trial.gains of type {law.gains_type.__name__}, got {type(trial.gains).__name__}"
         )
-        stops_now = ~done & (code >= 0)
-        moving = ~done & ~stops_now
-
-        new_state = plant.step(state, twist, cfg.dt)
-        new_tool = plant.tool_pose(new_state)
-        finite = jnp.all(jnp.isfinite(new_tool.rot)) & jnp.all(jnp.isfinite(new_tool.trans))
-        fault = plant.fault(new_state)
-        late_code = jnp.where(~finite, outcomes.NONFINITE, jnp.where(fault > 0, fault, -1))
-        faults_now = moving & (late_code >= 0)
-
-        rate = (lyap(new_tool) - lyap(tool)) / cfg.dt
-        keep = moving & ~faults_now
-        state = jax.tree.map(lambda n, o: jnp.where(keep, n, o), new_state, state)
-        outcome = jnp.where(stops_now, code, jnp.where(faults_now, late_code, outcome))
-        steps = steps + moving.astype(jnp.int32)
-        d_last = jnp.where(done, d_last, est.d)
-        carry = (
-            state,
-            done | stops_now | faults_now,
-            outcome,
-            steps,
-            jnp.where(keep, jnp.maximum(rate_max, rate), rate_max),
-            jnp.where(keep, jnp.minimum(rate_min, rate), rate_min),
-            d_last,
-        )
-        out = None
-        if cfg.keep_trajectory:
-            out = dict(
-                tool_rot=tool.rot,
-                tool_trans=tool.trans,
-                corners=meas.corners,
-                d=est.d,
-                theta_est=est.theta,
-                twist=twist,
-                lyapunov=lyap(tool),
-                active=~done,
-            )
-        return carry, out
-
-    state0 = plant.init(goal_tool.compose(trial.start))
-    fault0 = plant.fault(state0)  # e.g. an unreachable start ends the trial at step 0
-    zero = jnp.zeros((), dtype)
-    carry0 = (
-        state0,
-        fault0 > 0,
-        jnp.where(fault0 > 0, fault0, outcomes.TIMEOUT).astype(jnp.int32),
-        jnp.int32(0),
-        jnp.asarray(-jnp.inf, dtype),
-        jnp.asarray(jnp.inf, dtype),
-        zero,
-    )
+    prep = prepare(scene, trial, cfg)
+    state0 = initial_state(plant, scene, trial, prep)
+    body = functools.partial(step, plant, scene, trial, cfg, prep)
     if cfg.early_exit and not cfg.keep_trajectory:
         # vmap turns the predicate into "any trial of the batch still running", so a batch stops
         # once its slowest trial has; not reverse-differentiable (a while_loop).
-        def cond(c):
-            return ~c[0][1] & (c[1] < cfg.max_steps)
+        def cond(carry):
+            state, i = carry
+            return ~state.done & (i < cfg.max_steps)
 
-        carry, _ = jax.lax.while_loop(cond, lambda c: (body(c[0], c[1])[0], c[1] + 1), (carry0, jnp.int32(0)))
+        state, _ = jax.lax.while_loop(cond, lambda c: (body(c[0], c[1])[0], c[1] + 1), (state0, jnp.int32(0)))
         traj = None
     else:
-        carry, traj = jax.lax.scan(body, carry0, jnp.arange(cfg.max_steps))
-    state, _, outcome, steps, rate_max, rate_min, d_last = carry
-    rot_err, trans_err = lie.pose_error(goal_tool, plant.tool_pose(state))
-    if cfg.keep_trajectory:
+        state, traj = jax.lax.scan(body, state0, jnp.arange(cfg.max_steps))
+    rot_err, trans_err = lie.pose_error(prep.goal_tool, plant.tool_pose(state.plant))
+    if traj is not None:
         traj = dict(
-            traj, goal_corners=goal_meas.corners, goal_tool_rot=goal_tool.rot, goal_tool_trans=goal_tool.trans
+            traj,
+            goal_corners=prep.ctx.goal.corners,
+            goal_tool_rot=prep.goal_tool.rot,
+            goal_tool_trans=prep.goal_tool.trans,
         )
     return Result(
-        outcome=outcome,
-        steps=steps,
+        outcome=state.outcome,
+        steps=state.steps,
         rot_err_deg=jnp.rad2deg(rot_err),
         trans_err_mm=1e3 * trans_err,
-        d_final=d_last,
-        lyap_rate_max=rate_max,
-        lyap_rate_min=rate_min,
+        d_final=state.d_last,
+        lyap_rate_max=state.lyap_rate_max,
+        lyap_rate_min=state.lyap_rate_min,
         trajectory=traj,
     )
 
 
-def run_batch(plant, scene: Scene, trials: Trial, cfg: LoopConfig) -> Result:
+def run_batch(plant: Plant, scene: Scene, trials: Trial, cfg: LoopConfig) -> Result:
     """``run_trial`` vmapped over the leading axis of every leaf of ``trials``."""
     return jax.vmap(run_trial, in_axes=(None, None, 0, None))(plant, scene, trials, cfg)
 

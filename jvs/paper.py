@@ -47,8 +47,8 @@ class TrialSet:
     name: str
     a_est: tuple
     n_trials: int
-    mount_rotvec_deg: tuple = (0.0, 0.0, 0.0)
-    mount_trans_m: tuple = (0.0, 0.0, 0.0)
+    r_tilde_rotvec_deg: tuple = (0.0, 0.0, 0.0)
+    t_tilde_m: tuple = (0.0, 0.0, 0.0)
     paper_mean: tuple = (0.0, 0.0)
     paper_median: tuple = (0.0, 0.0)
 
@@ -95,8 +95,8 @@ def trials_for(ts: TrialSet, n: int, seed: int, gains: control.Gains, noise_px: 
 
     calib = cam.Calibration(
         a_est=rep(ts.a_est),
-        r_tilde=rep(lie.so3_exp(jnp.deg2rad(jnp.asarray(ts.mount_rotvec_deg, dtype)))),
-        t_tilde=rep(ts.mount_trans_m),
+        r_tilde=rep(lie.so3_exp(jnp.deg2rad(jnp.asarray(ts.r_tilde_rotvec_deg, dtype)))),
+        t_tilde=rep(ts.t_tilde_m),
     )
     return loop.Trial(
         calibration=calib,

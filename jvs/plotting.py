@@ -1,8 +1,9 @@
-"""Figures of sweeps (the only module importing matplotlib; Agg backend, PNG files).
+"""Figures of sweeps (the only module importing matplotlib; PNG files). It keeps the
+importer's backend: the ``jvs`` command picks Agg itself.
 
 * :func:`heatmaps`: convergence rate, median steps of converged trials and median final errors
   of all trials (log colour scale) over a 2-D
-  grid of calibration parameters (:func:`jvs.sweep.grid_summary`), one row per estimator, with the
+  grid of calibration parameters (:func:`jvs.summary.grid_summary`), one row per estimator, with the
   contour ``median λmin(sym(R̃Ã)) = 0`` of Theorem 1 overlaid (dashed white/black).
 * :func:`margin_scatter`: Theorem 1 margin against outcome, one panel per estimator.
 """
@@ -11,13 +12,10 @@ from __future__ import annotations
 
 import os
 
-import matplotlib
+import matplotlib.pyplot as plt
+import numpy as np
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-
-from jvs import outcomes  # noqa: E402
+from jvs import outcomes
 
 _PANELS = (
     ("convergence_rate", "convergence rate", "viridis", (0.0, 1.0)),
@@ -41,7 +39,7 @@ def heatmaps(summaries, xlabel: str, ylabel: str, path: str, title: str = "") ->
     """Write a PNG of per-cell statistics over a 2-D grid.
 
     Args:
-      summaries: one :func:`jvs.sweep.grid_summary` dict, or ``{label: summary}`` (one row each,
+      summaries: one :func:`jvs.summary.grid_summary` dict, or ``{label: summary}`` (one row each,
         e.g. one per estimator, all on the same grid).
       xlabel, ylabel: axis labels (the grid's x and y parameters).
       path: output PNG file.
@@ -141,11 +139,6 @@ def run_figures(traj: dict, dt: float, out_dir: str, log_scale: bool = True) -> 
       (tool rotation/translation error, d(T), estimated θ), ``velocities.png`` (commanded twist),
       ``lyapunov.png`` (eq 12) and ``path3d.png`` (the tool's path).
     """
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     os.makedirs(out_dir, exist_ok=True)
     active = np.asarray(traj["active"], bool)
     n = max(int(active.sum()), 1)

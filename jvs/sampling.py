@@ -17,9 +17,9 @@ focal_scale_y  ``A_est[1, 1] = focal_scale_y · A[1, 1]``; drawn equal to x when
 skew_px        ``A_est[0, 1] = A[0, 1] + skew_px``
 pp_offset_px   ``|(A_est[0, 2], A_est[1, 2]) − (A[0, 2], A[1, 2])|`` (pixels) ...
 pp_dir_deg     ... in the image direction ``(cos, sin)`` of this angle
-ext_rot_deg    angle of the extrinsic rotation error R̃ (degrees), about an axis drawn uniformly
+r_tilde_deg    angle of the extrinsic rotation error R̃ (degrees), about an axis drawn uniformly
                on the sphere or fixed
-ext_trans_mm   ‖T̃‖ (mm), direction uniform on the sphere
+t_tilde_mm   ‖T̃‖ (mm), direction uniform on the sphere
 start_rot_deg  angle of the initial tool rotation relative to the goal tool (degrees), random axis
 start_trans_mm ‖initial tool translation‖ (mm), random direction (goal tool frame)
 noise_px       pixel noise standard deviation (px)
@@ -49,8 +49,8 @@ PARAMS = (
     "skew_px",
     "pp_offset_px",
     "pp_dir_deg",
-    "ext_rot_deg",
-    "ext_trans_mm",
+    "r_tilde_deg",
+    "t_tilde_mm",
     "start_rot_deg",
     "start_trans_mm",
     "noise_px",
@@ -58,7 +58,7 @@ PARAMS = (
 #: grid-axis aliases: one axis value written to several parameters
 ALIASES = {"focal_scale": ("focal_scale_x", "focal_scale_y")}
 #: unit 3-vectors drawn per trial (uniform on the sphere unless fixed)
-_VECTORS = ("ext_rot_axis", "ext_trans_dir", "start_rot_axis", "start_trans_dir")
+_VECTORS = ("r_tilde_axis", "t_tilde_dir", "start_rot_axis", "start_trans_dir")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -112,9 +112,9 @@ class TrialDistribution:
         None ties it to x (one draw for both).
       skew_px: added skew of A_est (px).
       pp_offset_px: principal-point offset magnitude (px, ≥ 0); ``pp_dir_deg`` its direction.
-      ext_rot_deg: R̃ angle (degrees, in [0, 180]); ``ext_rot_axis`` None = uniform on the sphere,
+      r_tilde_deg: R̃ angle (degrees, in [0, 180]); ``r_tilde_axis`` None = uniform on the sphere,
         else a fixed axis (camera frame).
-      ext_trans_mm: ‖T̃‖ (mm, ≥ 0), direction uniform on the sphere.
+      t_tilde_mm: ‖T̃‖ (mm, ≥ 0), direction uniform on the sphere.
       start_rot_deg: initial rotation angle (degrees, in [0, 180]), axis uniform on the sphere.
       start_trans_mm: initial translation magnitude (mm, ≥ 0), direction uniform on the sphere.
       noise_px: pixel noise σ (px, ≥ 0).
@@ -128,9 +128,9 @@ class TrialDistribution:
     skew_px: Any = Range(0.0, 0.0)
     pp_offset_px: Any = Range(0.0, 0.0)
     pp_dir_deg: Any = Range(0.0, 360.0)
-    ext_rot_deg: Any = Range(0.0, 0.0)
-    ext_rot_axis: Any = None
-    ext_trans_mm: Any = Range(0.0, 0.0)
+    r_tilde_deg: Any = Range(0.0, 0.0)
+    r_tilde_axis: Any = None
+    t_tilde_mm: Any = Range(0.0, 0.0)
     start_rot_deg: Any = Range(2.0, 10.0)
     start_trans_mm: Any = Range(10.0, 50.0)
     noise_px: Any = Range(0.0, 0.0)
@@ -138,7 +138,7 @@ class TrialDistribution:
     def __post_init__(self):
         for f in dataclasses.fields(self):
             v = getattr(self, f.name)
-            if f.name == "ext_rot_axis":
+            if f.name == "r_tilde_axis":
                 object.__setattr__(self, f.name, _check_axis(v, f.name))
             elif f.name == "focal_scale_y" and v is None:
                 continue
@@ -148,8 +148,8 @@ class TrialDistribution:
             focal_scale_x=(0.0, None, False),
             focal_scale_y=(0.0, None, False),
             pp_offset_px=(0.0, None, True),
-            ext_rot_deg=(0.0, 180.0, True),
-            ext_trans_mm=(0.0, None, True),
+            r_tilde_deg=(0.0, 180.0, True),
+            t_tilde_mm=(0.0, None, True),
             start_rot_deg=(0.0, 180.0, True),
             start_trans_mm=(0.0, None, True),
             noise_px=(0.0, None, True),
@@ -245,7 +245,7 @@ def _draw_one(dist: TrialDistribution, key: jax.Array, dtype) -> tuple[dict, dic
     vectors = {}
     for j, name in enumerate(_VECTORS):
         k = jax.random.fold_in(key, 100 + j)
-        vectors[name] = _sphere(k, dist.ext_rot_axis if name == "ext_rot_axis" else None, dtype)
+        vectors[name] = _sphere(k, dist.r_tilde_axis if name == "r_tilde_axis" else None, dtype)
     return scalars, vectors, jax.random.fold_in(key, 1000)
 
 
@@ -255,7 +255,7 @@ def build_trial(a_true: jax.Array, scalars: dict, vectors: dict, key: jax.Array,
     Args:
       a_true: (3, 3) true intrinsics A.
       scalars: name -> () value for every name of :data:`PARAMS`.
-      vectors: name -> (3,) unit vector (``ext_rot_axis``, ``ext_trans_dir``, ``start_rot_axis``,
+      vectors: name -> (3,) unit vector (``r_tilde_axis``, ``t_tilde_dir``, ``start_rot_axis``,
         ``start_trans_dir``).
       key: (2,) uint32 PRNG key of the trial's pixel noise.
       gains: control gains.
@@ -274,8 +274,8 @@ def build_trial(a_true: jax.Array, scalars: dict, vectors: dict, key: jax.Array,
     a_est = a_est.at[1, 2].add(s["pp_offset_px"] * jnp.sin(phi))
     calibration = cam.Calibration(
         a_est=a_est,
-        r_tilde=_rotation_about(vectors["ext_rot_axis"], jnp.deg2rad(s["ext_rot_deg"])),
-        t_tilde=1e-3 * s["ext_trans_mm"] * vectors["ext_trans_dir"],
+        r_tilde=_rotation_about(vectors["r_tilde_axis"], jnp.deg2rad(s["r_tilde_deg"])),
+        t_tilde=1e-3 * s["t_tilde_mm"] * vectors["t_tilde_dir"],
     )
     start = lie.Pose(
         _rotation_about(vectors["start_rot_axis"], jnp.deg2rad(s["start_rot_deg"])),
@@ -315,7 +315,7 @@ def sample(
       params: name -> (n,) numpy array of every named scalar parameter (after overrides).
 
     Example:
-      >>> trials, params = sample(TrialDistribution(ext_rot_deg=(0, 60)), default_scene(), 1000)
+      >>> trials, params = sample(TrialDistribution(r_tilde_deg=(0, 60)), default_scene(), 1000)
     """
     if not isinstance(dist, TrialDistribution):
         raise ValueError(f"dist must be a TrialDistribution, got {type(dist).__name__}")
@@ -352,10 +352,10 @@ def _check_override_values(fixed):
     for name in ("focal_scale_x", "focal_scale_y"):
         if name in fixed and not bool(jnp.all(fixed[name] > 0)):
             raise ValueError(f"{name} must be > 0, got min {float(jnp.min(fixed[name]))}")
-    for name in ("pp_offset_px", "ext_trans_mm", "start_trans_mm", "noise_px"):
+    for name in ("pp_offset_px", "t_tilde_mm", "start_trans_mm", "noise_px"):
         if name in fixed and not bool(jnp.all(fixed[name] >= 0)):
             raise ValueError(f"{name} must be ≥ 0, got min {float(jnp.min(fixed[name]))}")
-    for name in ("ext_rot_deg", "start_rot_deg"):
+    for name in ("r_tilde_deg", "start_rot_deg"):
         if name in fixed and not bool(jnp.all((fixed[name] >= 0) & (fixed[name] <= 180))):
             raise ValueError(f"{name} must be in [0, 180], got {np.asarray(fixed[name]).min()}..{np.asarray(fixed[name]).max()}")
 
@@ -386,7 +386,7 @@ def grid(
         ``grid_x``, ``grid_y`` the axis values.
 
     Example:
-      >>> grid(TrialDistribution(), default_scene(), Axis("ext_rot_deg", 0, 150, 16),
+      >>> grid(TrialDistribution(), default_scene(), Axis("r_tilde_deg", 0, 150, 16),
       ...      Axis("focal_scale", 0.5, 2.0, 16), per_cell=16)
     """
     if not isinstance(x, Axis) or not isinstance(y, Axis):

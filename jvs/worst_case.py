@@ -26,6 +26,7 @@ import optax
 
 from jvs import camera as cam
 from jvs import lie, loop, stability
+from jvs.plants.base import Plant
 
 #: Names of the 10 coordinates of ``z``.
 PARAMS = (
@@ -34,11 +35,11 @@ PARAMS = (
     "skew_px",
     "pp_dx_px",
     "pp_dy_px",
-    "ext_rx",  # R̃ rotation vector (rad)
-    "ext_ry",
-    "ext_rz",
-    "ext_tx_m",  # T̃ (m)
-    "ext_ty_m",
+    "r_tilde_x",  # R̃ rotation vector (rad)
+    "r_tilde_y",
+    "r_tilde_z",
+    "t_tilde_x_m",  # T̃ (m)
+    "t_tilde_y_m",
 )
 
 
@@ -46,7 +47,7 @@ PARAMS = (
 class Bounds:
     """Half-widths of the search box around exact calibration (``z = 0``), per coordinate.
 
-    ``ext_tz`` is not searched (T̃ along the optical axis mostly shifts the goal pose); the
+    ``t_tilde_z`` is not searched (T̃ along the optical axis mostly shifts the goal pose); the
     default box allows focal errors of ×/÷ 2, 50 px of principal point, 10 px skew, 80° of
     mount rotation and 10 cm of mount offset.
     """
@@ -54,8 +55,8 @@ class Bounds:
     log_focal: float = float(np.log(2.0))
     skew_px: float = 10.0
     pp_px: float = 50.0
-    ext_rot_rad: float = float(np.deg2rad(80.0))
-    ext_trans_m: float = 0.1
+    r_tilde_rad: float = float(np.deg2rad(80.0))
+    t_tilde_m: float = 0.1
 
     def __post_init__(self):
         for f in dataclasses.fields(self):
@@ -67,8 +68,8 @@ class Bounds:
         b = self
         return jnp.array(
             [b.log_focal, b.log_focal, b.skew_px, b.pp_px, b.pp_px]
-            + [b.ext_rot_rad] * 3
-            + [b.ext_trans_m] * 2,
+            + [b.r_tilde_rad] * 3
+            + [b.t_tilde_m] * 2,
             dtype,
         )
 
@@ -89,7 +90,7 @@ def calibration_of(z: jax.Array, a_true: jax.Array) -> cam.Calibration:
     return cam.Calibration(a_est=a_est, r_tilde=lie.so3_exp(z[5:8]), t_tilde=t_tilde)
 
 
-def objective(z, scene: loop.Scene, plant, base: loop.Trial, cfg: loop.LoopConfig, rot_weight=1.0, trans_weight=1.0):
+def objective(z, plant: Plant, scene: loop.Scene, base: loop.Trial, cfg: loop.LoopConfig, rot_weight=1.0, trans_weight=1.0):
     """Tool error after the horizon for calibration ``z`` (degrees·rot_weight + mm·trans_weight)."""
     trial = dataclasses.replace(base, calibration=calibration_of(z, scene.camera.a))
     res = loop.run_trial(plant, scene, trial, cfg)
@@ -115,8 +116,8 @@ class SearchResult:
 
 
 def search(
+    plant: Plant,
     scene: loop.Scene,
-    plant,
     base: loop.Trial,
     cfg: loop.LoopConfig,
     n_starts: int = 8,
@@ -129,7 +130,7 @@ def search(
     """Maximise the tool error over calibration errors by Adam from ``n_starts`` random starts.
 
     Args:
-      scene, plant: as for :func:`jvs.loop.run_trial`.
+      plant, scene: as for :func:`jvs.loop.run_trial`.
       base: the trial whose calibration is searched (start pose, noise, key, gains kept).
       cfg: loop settings; its stop thresholds should be 0 (fixed horizon, smooth objective).
       n_starts: starts drawn uniformly in the box (``u ~ U(-1, 1)``), searched in parallel.
@@ -158,7 +159,7 @@ def search(
 
     def loss(u):
         z = to_z(u)
-        value, res = objective(z, scene, plant, base, cfg)
+        value, res = objective(z, plant, scene, base, cfg)
         cal = calibration_of(z, a_true)
         margin = stability.theorem1_margin(a_true, cal.a_est, cal.r_tilde)
         penalty = jnp.where(pd_only, 1e3 * jnp.maximum(0.05 - margin, 0.0) ** 2, 0.0)

@@ -39,13 +39,13 @@ def test_shipped_config_loads_and_runs_a_few_steps(path, tmp_path):
 
 def test_overrides_and_round_trip():
     cfg = cfgmod.from_dict(
-        {"sweep": {"distribution": {"ext_rot_deg": [0, 60]}}},
+        {"sweep": {"distribution": {"r_tilde_deg": [0, 60]}}},
         ["sweep.n_trials=20000", "trial.a_est=[[100,0,220],[0,100,340],[0,0,1]]", "control.literal=true"],
     )
     assert cfg.sweep.n_trials == 20000
     assert cfg.trial.a_est[0] == (100.0, 0.0, 220.0)
     assert cfg.control.literal is True
-    assert cfg.sweep.distribution.ext_rot_deg.high == 60.0
+    assert cfg.sweep.distribution.r_tilde_deg.high == 60.0
     assert cfgmod.from_dict(cfgmod.to_dict(cfg)) == cfg
 
 
@@ -73,7 +73,7 @@ BAD = [
     ({"trial": {"a_est": [[100, 0, 0], [0, 100, 0]]}}, [], "trial.a_est", "3x3"),
     ({"trial": {"a_est": [[100, 0, 0], [0, 100, 0], [0, 0, 2]]}}, [], "trial.a_est", "must be 1"),
     ({"trial": {"a_est": "identity"}}, [], "trial.a_est", "list"),
-    ({"trial": {"mount_trans_m": [0, 0]}}, [], "trial.mount_trans_m", "3 entries"),
+    ({"trial": {"t_tilde_m": [0, 0]}}, [], "trial.t_tilde_m", "3 entries"),
     ({"trial": {"start_rotvec_deg": [0, 0, 190]}}, [], "trial.start_rotvec_deg", "< 180"),
     ({"trial": {"noise_px": -0.1}}, [], "trial.noise_px", "≥ 0"),
     ({"trial": {"seed": -3}}, [], "trial.seed", "≥ 0"),
@@ -83,10 +83,10 @@ BAD = [
     ({"control": {"k_v": 0}}, [], "control.k_v", "> 0"),
     ({"control": {"literal": "yes"}}, [], "control.literal", "true or false"),
     ({"plant": {"kind": "puma"}}, [], "plant.kind", "must be one of"),
-    ({"sweep": {"distribution": {"ext_rot_deg": [0, 200]}}}, [], "sweep.distribution", "ext_rot_deg"),
+    ({"sweep": {"distribution": {"r_tilde_deg": [0, 200]}}}, [], "sweep.distribution", "r_tilde_deg"),
     ({"sweep": {"distribution": {"noise_px": [1, 0]}}}, [], "sweep.distribution", "low must be ≤ high"),
     ({"sweep": {"grid": {"x": {"name": "bogus", "low": 0, "high": 1, "n": 2}}}}, [], "sweep.grid.x", "bogus"),
-    ({"sweep": {"grid": {"x": {"name": "ext_rot_deg", "low": 0, "high": 1, "n": 2}}}}, [], "sweep.grid", "both axes"),
+    ({"sweep": {"grid": {"x": {"name": "r_tilde_deg", "low": 0, "high": 1, "n": 2}}}}, [], "sweep.grid", "both axes"),
     ({"sweep": {"chunk_size": 0}}, [], "sweep.chunk_size", "≥ 1"),
     ({"output": {"dir": ""}}, [], "output.dir", "non-empty"),
     ({"stop": 3}, [], "stop", "mapping"),

@@ -25,8 +25,8 @@ CFG = loop.LoopConfig(estimator="oracle", max_steps=40)
 DIST = sampling.TrialDistribution(
     focal_scale_x=(0.7, 1.4),
     pp_offset_px=(0.0, 40.0),
-    ext_rot_deg=(0.0, 120.0),
-    ext_trans_mm=(0.0, 50.0),
+    r_tilde_deg=(0.0, 120.0),
+    t_tilde_mm=(0.0, 50.0),
     start_rot_deg=(2.0, 8.0),
     start_trans_mm=(5.0, 30.0),
 )
@@ -82,23 +82,23 @@ def test_sampled_calibration_matches_parameters(scene):
     off = np.hypot(a_est[:, 0, 2] - a[0, 2], a_est[:, 1, 2] - a[1, 2])
     np.testing.assert_allclose(off, p["pp_offset_px"], atol=1e-3)
     ang = np.degrees(np.arccos(np.clip((np.trace(np.asarray(trials.calibration.r_tilde), axis1=1, axis2=2) - 1) / 2, -1, 1)))
-    np.testing.assert_allclose(ang, p["ext_rot_deg"], atol=0.05)
-    np.testing.assert_allclose(np.linalg.norm(trials.calibration.t_tilde, axis=1) * 1e3, p["ext_trans_mm"], rtol=1e-5)
+    np.testing.assert_allclose(ang, p["r_tilde_deg"], atol=0.05)
+    np.testing.assert_allclose(np.linalg.norm(trials.calibration.t_tilde, axis=1) * 1e3, p["t_tilde_mm"], rtol=1e-5)
     np.testing.assert_allclose(np.linalg.norm(trials.start.trans, axis=1) * 1e3, p["start_trans_mm"], rtol=1e-5)
 
 
 def test_grid_layout_and_margin_of_pure_rotation(scene):
     """With exact intrinsics, λmin(sym R̃) = cos θ̃: the margin is zero at 90° exactly."""
-    x = sampling.Axis("ext_rot_deg", 0.0, 180.0, 5)
+    x = sampling.Axis("r_tilde_deg", 0.0, 180.0, 5)
     y = sampling.Axis("focal_scale", 1.0, 1.0, 1)
     trials, p = sampling.grid(sampling.TrialDistribution(), scene, x, y, per_cell=3, seed=0)
     np.testing.assert_array_equal(p["grid_ix"], np.repeat(np.arange(5), 3))
     np.testing.assert_array_equal(p["grid_iy"], np.zeros(15, int))
-    np.testing.assert_allclose(p["ext_rot_deg"], np.repeat(x.values, 3), atol=1e-5)
+    np.testing.assert_allclose(p["r_tilde_deg"], np.repeat(x.values, 3), atol=1e-5)
     margin = jax.vmap(stability.theorem1_margin, in_axes=(None, 0, 0))(
         scene.camera.a, trials.calibration.a_est, trials.calibration.r_tilde
     )
-    np.testing.assert_allclose(margin, np.cos(np.radians(p["ext_rot_deg"])), atol=1e-5)
+    np.testing.assert_allclose(margin, np.cos(np.radians(p["r_tilde_deg"])), atol=1e-5)
 
 
 @pytest.mark.parametrize(
@@ -108,9 +108,9 @@ def test_grid_layout_and_margin_of_pure_rotation(scene):
         (lambda: sampling.Range(float("nan"), 1.0), "low"),
         (lambda: sampling.TrialDistribution(focal_scale_x=(0.0, 1.0)), "focal_scale_x"),
         (lambda: sampling.TrialDistribution(focal_scale_y=-1.0), "focal_scale_y"),
-        (lambda: sampling.TrialDistribution(ext_rot_deg=(0.0, 200.0)), "ext_rot_deg"),
+        (lambda: sampling.TrialDistribution(r_tilde_deg=(0.0, 200.0)), "r_tilde_deg"),
         (lambda: sampling.TrialDistribution(noise_px=-0.1), "noise_px"),
-        (lambda: sampling.TrialDistribution(ext_rot_axis=(0.0, 0.0, 0.0)), "ext_rot_axis"),
+        (lambda: sampling.TrialDistribution(r_tilde_axis=(0.0, 0.0, 0.0)), "r_tilde_axis"),
         (lambda: sampling.TrialDistribution(start_trans_mm="far"), "start_trans_mm"),
         (lambda: sampling.Axis("focal", 0.5, 2.0, 4), "name"),
         (lambda: sampling.Axis("noise_px", 0.0, 1.0, 0), "n"),
@@ -214,7 +214,7 @@ _SHARDED = textwrap.dedent(
     from jvs import loop, sampling, sweep as sw
     from jvs.plants.kinematic import KinematicPlant
     scene = loop.default_scene(dtype=jnp.float32)
-    dist = sampling.TrialDistribution(focal_scale_x=(0.7, 1.4), ext_rot_deg=(0.0, 120.0),
+    dist = sampling.TrialDistribution(focal_scale_x=(0.7, 1.4), r_tilde_deg=(0.0, 120.0),
                                       start_rot_deg=(2.0, 8.0), start_trans_mm=(5.0, 30.0))
     trials, _ = sampling.sample(dist, scene, 22, seed=5)
     cfg = loop.LoopConfig(estimator="oracle", max_steps=40)
@@ -273,7 +273,7 @@ def test_cell_summary_hand_checked():
 def test_tiny_sweep_statistics_hand_checked(scene):
     """Zero displacement converges at step 0; R̃ of 0° has margin 1 and of 180° margin −1."""
     dist = sampling.TrialDistribution(start_rot_deg=0.0, start_trans_mm=0.0)
-    x = sampling.Axis("ext_rot_deg", 0.0, 180.0, 2)
+    x = sampling.Axis("r_tilde_deg", 0.0, 180.0, 2)
     y = sampling.Axis("noise_px", 0.0, 0.0, 1)
     trials, p = sampling.grid(dist, scene, x, y, per_cell=N // 2, seed=0)  # N trials: shape reused
     m = sw.sweep(KinematicPlant(), scene, trials, CFG, chunk_size=N, progress=False)
@@ -292,7 +292,7 @@ def test_plotting_writes_pngs(reference, batch, tmp_path):
     from jvs import plotting
 
     p = batch[1]
-    cell = (p["ext_rot_deg"] > 60).astype(int) * 2 + (p["focal_scale_x"] > 1.0).astype(int)
+    cell = (p["r_tilde_deg"] > 60).astype(int) * 2 + (p["focal_scale_x"] > 1.0).astype(int)
     params = dict(p, grid_ix=cell % 2, grid_iy=cell // 2, grid_x=np.where(cell % 2, 1.2, 0.9),
                   grid_y=np.where(cell // 2, 90.0, 30.0))
     g = sw.grid_summary(reference, params)

@@ -1,11 +1,7 @@
 """The ideal kinematic plant: the tool frame integrates the commanded body twist exactly on SE(3).
 
-Every plant offers the same four pure functions (see ``docs/plants.md``):
-
-* ``init(tool_pose) -> state``
-* ``step(state, twist, dt) -> state``: hold the body twist ``(ω, v)`` of the tool for ``dt`` s
-* ``tool_pose(state) -> Pose``: the tool in the world frame
-* ``fault(state) -> int32``: an outcome code (0 when nothing is wrong)
+It implements the :class:`jvs.plants.base.Plant` interface (``init``, ``step``, ``tool_pose``,
+``fault``).
 """
 
 from __future__ import annotations

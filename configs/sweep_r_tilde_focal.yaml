@@ -1,6 +1,6 @@
 # Robustness map: extrinsic rotation angle × focal-length scale error, noise-free, oracle-free
 # (the paper's vanishing-point estimator), kinematic plant.
-#   jvs sweep configs/sweep_ext_rot_focal.yaml
+#   jvs sweep configs/sweep_r_tilde_focal.yaml
 sweep:
   seed: 0
   chunk_size: 1024
@@ -8,10 +8,10 @@ sweep:
     start_rot_deg: [2.0, 10.0]
     start_trans_mm: [10.0, 50.0]
   grid:
-    x: {name: ext_rot_deg, low: 0.0, high: 150.0, n: 16}
+    x: {name: r_tilde_deg, low: 0.0, high: 150.0, n: 16}
     y: {name: focal_scale, low: 0.25, high: 4.0, n: 12}
     per_cell: 16
 stop:
   max_steps: 300
 output:
-  dir: runs/sweep_ext_rot_focal
+  dir: runs/sweep_r_tilde_focal
