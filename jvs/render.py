@@ -485,3 +485,63 @@ def render(
             quantize=quantize,
         )
     return render_image(camera, cam_pose, target, options, key)
+
+
+# --------------------------------------------------------------------------- independent reference
+
+
+def render_reference(
+    corners_px,
+    width: int,
+    height: int,
+    psf_sigma_px: float = 1.0,
+    *,
+    supersample: int = 8,
+    black: float = 0.1,
+    white: float = 0.9,
+) -> np.ndarray:
+    """Slow NumPy reference image, independent of :func:`render`'s closed form (tests only).
+
+    Each pixel is point-sampled on a ``supersample × supersample`` grid (inside tests of the
+    convex quadrilaterals, no erf), box-averaged, then blurred by ``scipy.ndimage.gaussian_filter``
+    (σ = ``psf_sigma_px``, reflected borders). No lens distortion.
+
+    Args:
+      corners_px: (4M, 2) projected corners of the M rectangles, in boundary order per rectangle
+        (:func:`quads` layout), ideal pixels.
+      width, height: image size.
+      psf_sigma_px: Gaussian PSF σ (px, ≥ 0).
+
+    Returns:
+      (height, width) float64 image, same pixel convention as :func:`render`.
+    """
+    from scipy.ndimage import gaussian_filter
+
+    pts = np.asarray(corners_px, np.float64)
+    if pts.ndim != 2 or pts.shape[1] != 2 or pts.shape[0] % 4:
+        raise ValueError(f"corners_px must be (4M, 2), got shape {pts.shape}")
+    if supersample < 1:
+        raise ValueError(f"supersample must be ≥ 1, got {supersample!r}")
+    if not psf_sigma_px >= 0:
+        raise ValueError(f"psf_sigma_px must be ≥ 0, got {psf_sigma_px!r}")
+    ss = int(supersample)
+    dark = np.zeros((height, width))
+    for m in range(pts.shape[0] // 4):
+        p = pts[4 * m : 4 * m + 4]
+        nxt = np.roll(p, -1, axis=0)
+        sgn = np.sign(np.sum(p[:, 0] * nxt[:, 1] - nxt[:, 0] * p[:, 1]))
+        c0, c1 = max(int(np.floor(p[:, 0].min())) - 1, 0), min(int(np.ceil(p[:, 0].max())) + 1, width)
+        r0, r1 = max(int(np.floor(p[:, 1].min())) - 1, 0), min(int(np.ceil(p[:, 1].max())) + 1, height)
+        if c1 <= c0 or r1 <= r0:
+            continue
+        u = c0 + (np.arange((c1 - c0) * ss) + 0.5) / ss
+        v = r0 + (np.arange((r1 - r0) * ss) + 0.5) / ss
+        uu, vv = np.meshgrid(u, v)
+        inside = np.ones_like(uu, dtype=bool)
+        for a, b in zip(p, nxt, strict=True):
+            inside &= sgn * ((b[0] - a[0]) * (vv - a[1]) - (b[1] - a[1]) * (uu - a[0])) >= 0
+        frac = inside.reshape(r1 - r0, ss, c1 - c0, ss).mean(axis=(1, 3))
+        dark[r0:r1, c0:c1] = np.maximum(dark[r0:r1, c0:c1], frac)
+    if psf_sigma_px > 0:
+        dark = gaussian_filter(dark, psf_sigma_px, mode="reflect", truncate=5.0)
+    return white - (white - black) * dark
