@@ -1,18 +1,18 @@
 # The classic image-based visual servoing law beside the paper's, same trial as
 # run_paper_set2_arm.yaml's calibration (A_est = [[100,0,220],[0,100,340],[0,0,1]]), kinematic plant.
 #   jvs run configs/run_ibvs.yaml              # IBVS
-#   jvs run configs/run_ibvs.yaml control.law=taylor_ostrowski --out runs/ibvs_vs_to
+#   jvs run configs/run_ibvs.yaml loop.law=taylor_ostrowski --out runs/ibvs_vs_to
 trial:
   a_est: [[100, 0, 220], [0, 100, 340], [0, 0, 1]]
   noise_px: 0.0
-control:
+loop:
   law: ibvs
-  k_ibvs: 1.0
-  z_goal_m: 0.5        # IBVS needs a depth; the paper's law does not
-  interaction: mean
-stop:
-  d_px: 1.0
-  theta_deg: 0.5
+  stop_d_px: 1.0
+  stop_theta_deg: 0.5
   max_steps: 400
+control:
+  k: 1.0
+  z_goal: 0.5        # IBVS needs a depth; the paper's law does not
+  interaction: mean
 output:
   dir: runs/ibvs

@@ -6,9 +6,9 @@ trial:
 plant:
   kind: mjx_arm
   physics_dt: 0.002
-stop:
-  d_px: 1.0
-  theta_deg: 0.5
+loop:
+  stop_d_px: 1.0
+  stop_theta_deg: 0.5
   max_steps: 300
 output:
   dir: runs/mjx_arm

@@ -8,13 +8,12 @@ trial:
   start_rotvec_deg: [4.0, -6.0, 3.0]
   start_trans_m: [0.02, -0.02, 0.03]
   noise_px: 0.1
-estimator:
-  samples_per_edge: 32
 plant:
   kind: arm
-stop:
-  d_px: 15.0
-  theta_deg: 180.0
+loop:
+  samples_per_edge: 32
+  stop_d_px: 15.0
+  stop_theta_deg: 180.0
   max_steps: 600
 output:
   dir: runs/paper_set2_arm

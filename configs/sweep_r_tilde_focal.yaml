@@ -11,7 +11,8 @@ sweep:
     x: {name: r_tilde_deg, low: 0.0, high: 150.0, n: 16}
     y: {name: focal_scale, low: 0.25, high: 4.0, n: 12}
     per_cell: 16
-stop:
+loop:
   max_steps: 300
+  early_exit: true    # end a batch once every trial has stopped (3x faster; no gradients)
 output:
   dir: runs/sweep_r_tilde_focal

@@ -10,7 +10,8 @@ sweep:
     pp_offset_px: [0.0, 100.0]
     r_tilde_deg: [0.0, 120.0]
     t_tilde_mm: [0.0, 100.0]
-stop:
+loop:
   max_steps: 300
+  early_exit: true    # end a batch once every trial has stopped (3x faster; no gradients)
 output:
   dir: runs/sweep_random

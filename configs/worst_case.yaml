@@ -4,9 +4,8 @@
 trial:
   start_rotvec_deg: [5.0, -5.0, 3.0]
   start_trans_m: [0.02, -0.01, 0.03]
-estimator:
-  kind: oracle
-stop:
+loop:
+  estimator: oracle
   max_steps: 50
 output:
   dir: runs/worst_case

@@ -85,7 +85,7 @@ class Calibration:
     t_tilde: jax.Array
 
     @staticmethod
-    def exact(a: jax.Array) -> "Calibration":
+    def exact(a: jax.Array) -> Calibration:
         return Calibration(a, jnp.eye(3, dtype=a.dtype), jnp.zeros(3, dtype=a.dtype))
 
 

@@ -20,7 +20,7 @@ import dataclasses
 import json
 import os
 import sys
-from typing import Callable
+from collections.abc import Callable
 
 import numpy as np
 import yaml
@@ -37,12 +37,91 @@ class Command:
     run: Callable[[argparse.Namespace], int]
 
 
+def _say(command: str, msg: str) -> None:
+    """A progress line on stderr (also when it is not a terminal, e.g. in a log)."""
+    print(f"jvs {command}: {msg}", file=sys.stderr, flush=True)
+
+
+def _finite_or_none(value):
+    """JSON has no ±Infinity or NaN: such a value is written as null."""
+    if isinstance(value, dict):
+        return {k: _finite_or_none(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_finite_or_none(v) for v in value]
+    if isinstance(value, (float, np.floating)):
+        return float(value) if np.isfinite(value) else None
+    if isinstance(value, np.integer):
+        return int(value)
+    return value
+
+
+#: what a command writes at the top of its run folder (replaced when the folder is reused)
+_OUTPUT_GLOBS = ("config.yaml", "summary.json", "report.md", "*.png", "*.npz")
+
+
+def _resolved(cfg: cfgmod.Config, command: str) -> dict:
+    return dict(command=command, **cfgmod.to_dict(cfg, command))
+
+
+def _prepare_out(cfg: cfgmod.Config, command: str, force: bool) -> str:
+    """Check the run folder before any computation; returns it.
+
+    A folder that holds a run of another command or another config is refused unless ``force``
+    (then what that run wrote is removed); a rerun of the same command and config replaces its
+    files (a sweep resumes from its chunks). A non-empty folder that holds no jvs run is refused
+    unless ``force``.
+    """
+    import glob
+    import shutil
+
+    out = cfg.output.dir
+    if os.path.exists(out) and not os.path.isdir(out):
+        raise cfgmod.ConfigError(f"output.dir: {out!r} is a file, not a folder")
+    if os.path.isdir(out) and os.listdir(out):
+        old = None
+        path = os.path.join(out, "config.yaml")
+        if os.path.isfile(path):
+            try:
+                with open(path) as f:
+                    old = yaml.safe_load(f)
+            except (OSError, yaml.YAMLError):
+                old = None
+        if not isinstance(old, dict):
+            if not force:
+                raise cfgmod.ConfigError(
+                    f"output.dir: {out!r} is not empty and holds no jvs run; use another --out, or --force to write there"
+                )
+        else:
+            mine = _resolved(cfg, command)
+            strip = lambda d: {k: v for k, v in d.items() if k != "output"}
+            same = strip(old) == strip(mine)
+            if not same and not force:
+                what = f"`jvs {old.get('command', '?')}` run" + (" of another config" if old.get("command") == command else "")
+                raise cfgmod.ConfigError(
+                    f"output.dir: {out!r} holds a {what}; use another --out, or --force to replace it"
+                )
+            for pattern in _OUTPUT_GLOBS:
+                for f in glob.glob(os.path.join(out, pattern)):
+                    os.remove(f)
+            if not same:
+                shutil.rmtree(os.path.join(out, "chunks"), ignore_errors=True)
+    try:
+        os.makedirs(out, exist_ok=True)
+        probe = os.path.join(out, f".jvs-write-test.{os.getpid()}")
+        with open(probe, "w"):
+            pass
+        os.remove(probe)
+    except OSError as e:
+        raise cfgmod.ConfigError(f"output.dir: cannot write to {out!r}: {e.strerror or e}") from None
+    return out
+
+
 def _write_common(out: str, cfg: cfgmod.Config, command: str, summary: dict, report: str) -> None:
     os.makedirs(out, exist_ok=True)
     with open(os.path.join(out, "config.yaml"), "w") as f:
-        yaml.safe_dump(dict(command=command, **cfgmod.to_dict(cfg, command)), f, sort_keys=False)
+        yaml.safe_dump(_resolved(cfg, command), f, sort_keys=False)
     with open(os.path.join(out, "summary.json"), "w") as f:
-        json.dump(summary, f, indent=2, default=float)
+        json.dump(_finite_or_none(summary), f, indent=2, allow_nan=False)
     with open(os.path.join(out, "report.md"), "w") as f:
         f.write(report)
 
@@ -56,8 +135,34 @@ def _load(args, command: str) -> cfgmod.Config:
 
 def _config_args(p: argparse.ArgumentParser, required: bool = True) -> None:
     p.add_argument("config", nargs=None if required else "?", help="YAML config file")
-    p.add_argument("overrides", nargs="*", help="dotted overrides, e.g. stop.max_steps=200")
+    p.add_argument("overrides", nargs="*", help="dotted overrides, e.g. loop.max_steps=200")
     p.add_argument("--out", help="run folder (overrides output.dir)")
+    p.add_argument("--force", action="store_true", help="replace a run folder that holds another run")
+
+
+class _Progress:
+    """``on_chunk`` callback of a sweep: a line per chunk with the count and an ETA (for logs)."""
+
+    def __init__(self, command: str, total: int):
+        import time
+
+        self.command, self.total, self.done, self.t0, self.time = command, total, 0, time.monotonic(), time.monotonic
+
+    def __call__(self, i: int, data: dict) -> None:
+        self.done += len(data["outcome"])
+        rate = self.done / max(self.time() - self.t0, 1e-9)
+        eta = (self.total - self.done) / rate if rate > 0 else float("nan")
+        _say(self.command, f"chunk {i}: {self.done}/{self.total} trials (ETA {eta:.0f} s)")
+
+
+def _non_negative_int(text):
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an int, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be ≥ 0, got {text}")
+    return value
 
 
 def _positive(kind):
@@ -83,14 +188,14 @@ def _cmd_run(args) -> int:
 
     cfg = _load(args, "run")
     cfg = dataclasses.replace(cfg, loop=dataclasses.replace(cfg.loop, keep_trajectory=True))
+    out = _prepare_out(cfg, "run", args.force)
     setup = cfgmod.build(cfg)
     trial = cfgmod.build_trial(cfg, setup)
     cfgmod.check_reachable(setup, trial)
     lcfg = setup.loop
+    _say("run", f"compiling and running one trial of {lcfg.max_steps} steps ({cfg.plant.kind} plant)…")
     result = jax.jit(loop.run_trial)(setup.plant, setup.scene, trial, lcfg)
     traj = {k: np.asarray(v) for k, v in result.trajectory.items()}
-    out = cfg.output.dir
-    os.makedirs(out, exist_ok=True)
     np.savez(os.path.join(out, "trajectory.npz"), dt=lcfg.dt, **traj)
     summary = dict(
         outcome=outcomes.NAMES[int(result.outcome)],
@@ -120,6 +225,7 @@ def _cmd_sweep(args) -> int:
     from jvs import plotting, sampling, summary, sweep
 
     cfg = _load(args, "sweep")
+    out = _prepare_out(cfg, "sweep", args.force)
     setup = cfgmod.build(cfg)
     scene, gains = setup.scene, setup.gains
     sw = cfg.sweep
@@ -128,10 +234,14 @@ def _cmd_sweep(args) -> int:
     else:
         trials, params = sampling.sample(sw.distribution, scene, sw.n_trials, seed=sw.seed, gains=gains)
     cfgmod.check_reachable(setup, trials)
-    out = cfg.output.dir
+    n = sweep.batch_size(trials)
+    _say("sweep", f"{n} trials of ≤ {setup.loop.max_steps} steps in chunks of {min(sw.chunk_size, n)} "
+         f"(compiling first; interrupt and rerun the same command to resume)…")
+    progress = _Progress("sweep", n)
     try:
         metrics = sweep.sweep(setup.plant, scene, trials, setup.loop, chunk_size=sw.chunk_size,
-                              block_size=sw.block_size, out_dir=os.path.join(out, "chunks"))
+                              block_size=sw.block_size, out_dir=os.path.join(out, "chunks"),
+                              progress=sys.stderr.isatty(), on_chunk=progress)
     except ValueError as e:  # e.g. resuming into a folder that holds a different sweep
         raise cfgmod.ConfigError(f"output.dir: {e}") from None
     np.savez(os.path.join(out, "trials.npz"), **metrics, **{f"param_{k}": np.asarray(v) for k, v in params.items()})
@@ -148,7 +258,7 @@ def _cmd_sweep(args) -> int:
     )
     figures = []
     if cfg.output.figures:
-        if sw.grid.x is not None:
+        if sw.grid.x is not None and sw.grid.y is not None:
             summaries = summary.grid_summary(metrics, params)
             figures.append(plotting.heatmaps(summaries, sw.grid.x.name, sw.grid.y.name, os.path.join(out, "maps.png")))
         figures.append(plotting.margin_scatter({cfg.loop.estimator: metrics}, os.path.join(out, "margin.png")))
@@ -166,7 +276,6 @@ def _cmd_sweep(args) -> int:
 
 def _cmd_reproduce(args) -> int:
     import jax
-    from tqdm import tqdm
 
     from jvs import loop, paper
 
@@ -178,13 +287,14 @@ def _cmd_reproduce(args) -> int:
     if args.config:
         data = cfgmod.merge(data, cfgmod.read_yaml(args.config))
     cfg = cfgmod.from_dict(data, list(args.overrides), "reproduce")
+    out = _prepare_out(cfg, "reproduce", args.force)
     setup = cfgmod.build(cfg)
     plant, scene, gains, lcfg = setup.plant, setup.scene, setup.gains, setup.loop
     run = jax.jit(lambda tr: loop.run_batch(plant, scene, tr, lcfg))
     rows, summary = [], {}
-    out = cfg.output.dir
-    os.makedirs(out, exist_ok=True)
-    for i, ts in enumerate(tqdm(paper.SETS, desc="trial sets", disable=not sys.stderr.isatty())):
+    for i, ts in enumerate(paper.SETS):
+        _say("reproduce", f"set {i + 1}/{len(paper.SETS)} ({ts.name}): {ts.n_trials} trials"
+             + (f" + {args.trials}" if args.trials > 0 else "") + f" on the {cfg.plant.kind} plant…")
         # distinct seeds for every (seed, set, size): seed s never reuses another's draws
         trials = paper.trials_for(ts, ts.n_trials, 100 * cfg.trial.seed + 2 * i, gains, cfg.trial.noise_px)
         cfgmod.check_reachable(setup, trials)
@@ -219,9 +329,11 @@ def _reproduce_args(p):
     p.add_argument("--no-paper-settings", dest="paper_settings", action="store_false",
                    help="use the config's noise, stop rule and samples instead of the paper's")
     p.add_argument("--plant", default="arm", choices=cfgmod.PLANTS, help="plant (default: the pure-JAX Puma arm)")
-    p.add_argument("--trials", type=int, default=1000, help="trials per set for the large-n statistics (0: skip)")
-    p.add_argument("--max-steps", type=_positive(int), default=600, dest="max_steps")
+    p.add_argument("--trials", type=_non_negative_int, default=1000,
+                   help="trials per set for the large-n statistics (0: skip)")
+    p.add_argument("--max-steps", type=_positive(int), default=600, dest="max_steps", help="step limit")
     p.add_argument("--out", default="runs/reproduce", help="run folder")
+    p.add_argument("--force", action="store_true", help="replace a run folder that holds another run")
 
 
 # --------------------------------------------------------------------------- worst case
@@ -233,10 +345,13 @@ def _cmd_worst_case(args) -> int:
     from jvs import worst_case
 
     cfg = _load(args, "worst-case")
+    out = _prepare_out(cfg, "worst-case", args.force)
     setup = cfgmod.build(cfg)
     base = cfgmod.build_trial(cfg, setup)
     # A fixed horizon makes the objective smooth: no stop rule.
     lcfg = dc.replace(setup.loop, stop_d_px=0.0, stop_theta_deg=0.0, early_exit=False)
+    _say("worst-case", f"{args.starts} starts × {args.iterations} Adam steps through {lcfg.max_steps}-step rollouts "
+         "(compiling first)…")
     res = worst_case.search(
         setup.plant, setup.scene, base, lcfg, n_starts=args.starts, iterations=args.iterations,
         learning_rate=args.learning_rate, pd_only=not args.anywhere, seed=cfg.trial.seed,
@@ -248,8 +363,6 @@ def _cmd_worst_case(args) -> int:
         for i in order
     ]
     summary = dict(horizon_s=lcfg.max_steps * lcfg.dt, pd_only=not args.anywhere, worst=starts[0], starts=starts)
-    out = cfg.output.dir
-    os.makedirs(out, exist_ok=True)
     np.savez(os.path.join(out, "search.npz"), z=np.asarray(res.z), value=np.asarray(res.value),
              margin=np.asarray(res.margin), history=np.asarray(res.history))
     w = starts[0]
@@ -271,6 +384,24 @@ def _worst_case_args(p):
     p.add_argument("--iterations", type=_positive(int), default=30, help="Adam steps")
     p.add_argument("--learning-rate", type=_positive(float), default=0.1, dest="learning_rate")
     p.add_argument("--anywhere", action="store_true", help="do not keep the search in Theorem 1's PD set")
+
+
+# --------------------------------------------------------------------------- config
+
+
+def _cmd_config(args) -> int:
+    """Print the resolved config of a command: every key it reads, defaults spelled out."""
+    data = cfgmod.read_yaml(args.config) if args.config else {}
+    cfg = cfgmod.from_dict(data, list(args.overrides), args.for_command)
+    print(yaml.safe_dump(_resolved(cfg, args.for_command), sort_keys=False), end="")
+    return 0
+
+
+def _config_cmd_args(p):
+    p.add_argument("config", nargs="?", help="YAML config file (none: the defaults)")
+    p.add_argument("overrides", nargs="*", help="dotted overrides, e.g. loop.max_steps=200")
+    p.add_argument("--for", dest="for_command", default="run", choices=sorted(cfgmod.USES),
+                   help="the command whose sections to show")
 
 
 # --------------------------------------------------------------------------- plot
@@ -302,6 +433,8 @@ COMMANDS = {
         Command("reproduce", "the paper's section 3 experiments on the simulated arm", _reproduce_args, _cmd_reproduce),
         Command("worst-case", "gradient search for the worst calibration error", _worst_case_args, _cmd_worst_case),
         Command("plot", "redraw the figures of a `jvs run` folder", _plot_args, _cmd_plot),
+        Command("config", "print the resolved config (every key a command reads, defaults included)",
+                _config_cmd_args, _cmd_config),
     )
 }
 
@@ -311,9 +444,11 @@ def main(argv=None) -> int:
 
     matplotlib.use("Agg")  # the command draws to files; a library importer keeps its own backend
     parser = argparse.ArgumentParser(prog="jvs", description="Robust vision-based pose control, batched in JAX.")
+    parser.add_argument("--version", action="version", version=f"jvs {_version()}")
     sub = parser.add_subparsers(dest="command", required=True)
     for c in COMMANDS.values():
-        c.add_arguments(sub.add_parser(c.name, help=c.help, description=c.help))
+        c.add_arguments(sub.add_parser(c.name, help=c.help, description=c.help,
+                                       formatter_class=argparse.ArgumentDefaultsHelpFormatter))
     args, extra = parser.parse_known_args(argv)
     # Dotted overrides may also follow the options (`jvs sweep c.yaml --out X stop.max_steps=5`).
     if extra and hasattr(args, "overrides") and all("=" in e and not e.startswith("-") for e in extra):
@@ -325,6 +460,19 @@ def main(argv=None) -> int:
     except cfgmod.ConfigError as e:
         print(f"jvs {args.command}: error: {e}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        hint = "; rerun the same command to resume" if args.command == "sweep" else ""
+        print(f"jvs {args.command}: interrupted{hint}", file=sys.stderr)
+        return 130
+
+
+def _version() -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("jvs")
+    except PackageNotFoundError:
+        return "unknown"
 
 
 if __name__ == "__main__":

@@ -15,11 +15,12 @@ matrix — raises :class:`ConfigError` whose message starts with the dotted key.
 from __future__ import annotations
 
 import copy
+from collections.abc import Sequence
 import dataclasses
 import re
 import types
 import typing
-from typing import Any, Optional
+from typing import Any
 
 import numpy as np
 import yaml
@@ -90,7 +91,7 @@ class TrialConfig:
     frame; the mount error (R̃, T̃) follows eq 11.
     """
 
-    a_est: Optional[tuple] = None
+    a_est: tuple | None = None
     r_tilde_rotvec_deg: tuple = (0.0, 0.0, 0.0)
     t_tilde_m: tuple = (0.0, 0.0, 0.0)
     start_rotvec_deg: tuple = (5.0, -10.0, 8.0)
@@ -142,13 +143,15 @@ class PlantConfig:
 class GridConfig:
     """A 2-D map: two parameters of the distribution on the axes, ``per_cell`` trials each."""
 
-    x: Optional[sampling.Axis] = None
-    y: Optional[sampling.Axis] = None
+    x: sampling.Axis | None = None
+    y: sampling.Axis | None = None
     per_cell: int = 16
 
     def __post_init__(self):
         if (self.x is None) != (self.y is None):
             _fail("x" if self.x is None else "y", "a grid needs both axes x and y")
+        if self.x is not None and self.y is not None and set(self.x.targets) & set(self.y.targets):
+            _fail("y", f"the axes x ({self.x.name}) and y ({self.y.name}) set the same parameter")
         _require(self, "per_cell", self.per_cell >= 1, "≥ 1")
 
 
@@ -192,7 +195,8 @@ def _gains_fields(law: str, given: dict) -> dict:
     out = {}
     for f in dataclasses.fields(default):
         value = getattr(default, f.name)
-        out[f.name] = value if f.metadata.get("static") else float(value)
+        # the shortest decimal that round-trips the default's dtype (3e-4, not 0.0003000000142...)
+        out[f.name] = value if f.metadata.get("static") else float(str(np.asarray(value)[()]))
     for k, v in given.items():
         key = f"control.{k}"
         if k not in out:
@@ -336,6 +340,10 @@ def _build(cls, data: dict, prefix: str):
             hint = f"; moved to {MOVED[key]}" if key in MOVED else ""
             _fail(key, f"unknown key (known: {', '.join(sorted(names))}){hint}")
         kwargs[k] = _convert(hints[k], v, key)
+    missing = [f.name for f in dataclasses.fields(cls)
+               if f.name not in kwargs and f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING]
+    if missing:
+        _fail(prefix or "config", f"missing key(s) {', '.join(missing)}")
     try:
         return cls(**kwargs)
     except ConfigError as e:
@@ -404,7 +412,7 @@ def _check_uses(data: dict, command: str) -> None:
                           f"{', '.join(f'{section}.{x}' for x in sorted(keys))}); remove it")
 
 
-def from_dict(data: dict | None, overrides: list[str] = (), command: str | None = None) -> Config:
+def from_dict(data: dict | None, overrides: Sequence[str] = (), command: str | None = None) -> Config:
     """Build a :class:`Config` from a mapping plus dotted overrides.
 
     Args:
@@ -417,6 +425,9 @@ def from_dict(data: dict | None, overrides: list[str] = (), command: str | None 
     if not isinstance(data, dict):
         raise ConfigError(f"config must be a mapping at the top level, got {type(data).__name__}")
     data = copy.deepcopy(data)
+    made_by = data.pop("command", None)  # a run folder's config.yaml records its command
+    if command is not None and made_by is not None and made_by != command:
+        _fail("command", f"this config was written by `jvs {made_by}`, not `jvs {command}`")
     for o in overrides:
         key, value = parse_override(o)
         _set_dotted(data, key, value)
@@ -433,7 +444,7 @@ def merge(base: dict, top: dict) -> dict:
     return out
 
 
-def load(path: str, overrides: list[str] = (), command: str | None = None) -> Config:
+def load(path: str, overrides: Sequence[str] = (), command: str | None = None) -> Config:
     """Read a YAML config file; raises :class:`ConfigError` for every user error."""
     return from_dict(read_yaml(path), overrides, command)
 
@@ -451,7 +462,7 @@ def read_yaml(path: str):
         raise ConfigError(f"{path}: not valid YAML: {e}") from None
 
 
-def to_dict(cfg: Config, command: str | None = None) -> dict:
+def to_dict(cfg: Config, command: str | None = None) -> Any:
     """A plain mapping of a config (the run folder's resolved ``config.yaml``); with ``command``
     only what that command reads."""
 
@@ -496,13 +507,21 @@ def build_scene(cfg: Config, dtype=None):
     dtype = dtype or jnp.float32
     c = cfg.camera
     a = camera.intrinsics(c.fx, c.fy, c.cx, c.cy, c.skew, dtype=dtype)
-    return loop.Scene(
+    scene = loop.Scene(
         camera=camera.Camera(a, c.width, c.height),
         target=targets.paper_target(cfg.target.n_directions, cfg.target.scale, dtype=dtype),
         goal_camera=lie.Pose(
             jnp.eye(3, dtype=dtype), jnp.array([0.0, 0.0, -cfg.target.distance_m], dtype)
         ),
     )
+    # The goal image must show the whole target, or every trial would end at step 0.
+    points = scene.goal_camera.inverse().apply(scene.target.corners)
+    _, valid = camera.project(scene.camera, points)
+    if not bool(jnp.all(valid)):
+        _fail("target", f"the goal camera does not see the whole target ({int(jnp.sum(~valid))} of "
+              f"{valid.shape[0]} corners outside the {c.width}x{c.height} image or behind the camera): "
+              f"check target.distance_m={cfg.target.distance_m}, target.scale={cfg.target.scale} and the camera")
+    return scene
 
 
 def build_gains(cfg: Config, dtype=None):

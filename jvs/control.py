@@ -48,7 +48,7 @@ class Gains:
     literal: bool = dataclasses.field(default=False, metadata=dict(static=True))
 
     @staticmethod
-    def default(dtype=jnp.float32, literal: bool = False) -> "Gains":
+    def default(dtype=jnp.float32, literal: bool = False) -> Gains:
         return Gains(jnp.asarray(2.0, dtype), jnp.asarray(3e-4, dtype), literal)
 
 
@@ -96,7 +96,7 @@ class IBVSGains:
             raise ValueError(f"interaction must be one of {INTERACTIONS}, got {self.interaction!r}")
 
     @staticmethod
-    def default(dtype=jnp.float32, z_goal: float = 0.5) -> "IBVSGains":
+    def default(dtype=jnp.float32, z_goal: float = 0.5) -> IBVSGains:
         return IBVSGains(jnp.asarray(1.0, dtype), jnp.asarray(z_goal, dtype))
 
 

@@ -36,7 +36,6 @@ import jax.numpy as jnp
 from jvs import camera as cam
 from jvs import lie
 
-
 # --------------------------------------------------------------------------- small linear algebra
 
 

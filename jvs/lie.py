@@ -154,14 +154,14 @@ class Pose:
     trans: jax.Array
 
     @staticmethod
-    def identity(dtype=jnp.float32) -> "Pose":
+    def identity(dtype=jnp.float32) -> Pose:
         return Pose(jnp.eye(3, dtype=dtype), jnp.zeros(3, dtype=dtype))
 
-    def compose(self, other: "Pose") -> "Pose":
+    def compose(self, other: Pose) -> Pose:
         """``self ∘ other``: if self is B in A and other is C in B, the result is C in A."""
         return Pose(self.rot @ other.rot, self.rot @ other.trans + self.trans)
 
-    def inverse(self) -> "Pose":
+    def inverse(self) -> Pose:
         rt = self.rot.T
         return Pose(rt, -rt @ self.trans)
 

@@ -17,6 +17,7 @@ from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from jvs import camera as cam
 from jvs import control, epipolar, lie, stability
@@ -313,6 +314,38 @@ def initial_state(plant: Plant, scene: Scene, trial: Trial, prep: Prepared) -> L
     )
 
 
+def check_compatible(scene: Scene, trial: Trial, cfg: LoopConfig) -> None:
+    """Static checks (trace time) that the arguments, the estimator, the law and the target fit.
+
+    Raises:
+      ValueError: naming what is wrong (a batched trial, mixed dtypes, the law's gains type, the
+        target's lines or corners).
+    """
+    if not isinstance(cfg, LoopConfig):
+        raise ValueError(f"cfg must be a LoopConfig, got {type(cfg).__name__}")
+    if jnp.ndim(trial.noise_px) != 0:
+        raise ValueError(
+            f"trial must be a single trial (noise_px of shape ()), got shape {jnp.shape(trial.noise_px)}: "
+            "use run_batch (or jax.vmap) for a batch"
+        )
+    dtype = scene.target.corners.dtype
+    for name, leaf in (("trial.calibration.a_est", trial.calibration.a_est), ("trial.start.trans", trial.start.trans),
+                       ("trial.noise_px", trial.noise_px), ("scene.camera.a", scene.camera.a)):
+        if jnp.result_type(leaf) != dtype:
+            raise ValueError(f"{name} is {jnp.result_type(leaf)} but the scene is {dtype}: build both with one dtype")
+    law = control.LAWS[cfg.law]
+    if not isinstance(trial.gains, law.gains_type):
+        raise ValueError(
+            f"law {cfg.law!r} needs trial.gains of type {law.gains_type.__name__}, got {type(trial.gains).__name__}"
+        )
+    est = epipolar.ESTIMATORS[cfg.estimator]
+    if est.needs_lines and not scene.target.lines_by_direction:
+        raise ValueError(f"estimator {cfg.estimator!r} needs a target with line directions (lines_by_direction)")
+    n = scene.target.corners.shape[0]
+    if n < est.min_points:
+        raise ValueError(f"estimator {cfg.estimator!r} needs at least {est.min_points} target corners, got {n}")
+
+
 @lie.full_precision
 def run_trial(plant: Plant, scene: Scene, trial: Trial, cfg: LoopConfig) -> Result:
     """Roll out one closed-loop trial.
@@ -326,11 +359,7 @@ def run_trial(plant: Plant, scene: Scene, trial: Trial, cfg: LoopConfig) -> Resu
     Returns:
       The trial's :class:`Result`.
     """
-    law = control.LAWS[cfg.law]
-    if not isinstance(trial.gains, law.gains_type):
-        raise ValueError(
-            f"law {cfg.law!r} needs trial.gains of type {law.gains_type.__name__}, got {type(trial.gains).__name__}"
-        )
+    check_compatible(scene, trial, cfg)
     prep = prepare(scene, trial, cfg)
     state0 = initial_state(plant, scene, trial, prep)
     body = functools.partial(step, plant, scene, trial, cfg, prep)
@@ -396,15 +425,37 @@ def make_trial(
     gains: control.Gains | None = None,
     dtype=jnp.float32,
 ) -> Trial:
-    """Build one :class:`Trial` from plain numbers, validating them (API boundary)."""
+    """Build one :class:`Trial` from plain numbers, validating them (API boundary).
+
+    Args:
+      a_est: (3, 3) believed intrinsics (upper triangular, positive focal lengths, A[2, 2] = 1).
+      start_rotvec: (3,) initial tool rotation relative to the goal tool, a rotation vector in
+        **radians** (the configs' ``start_rotvec_deg`` is in degrees).
+      start_trans: (3,) initial tool translation (m), goal tool frame.
+      r_tilde_rotvec: (3,) mount rotation error R̃ (eq 11), rotation vector in radians.
+      t_tilde: (3,) mount translation error T̃ (m).
+      noise_px: pixel noise σ (px), a finite number ≥ 0.
+      seed: non-negative integer seed of the trial's noise.
+      gains: the law's gains (default: :meth:`jvs.control.Gains.default`).
+      dtype: float dtype of every array (match the scene's).
+    """
     cam.check_intrinsics(a_est, "a_est")
     for name, v in (("start_rotvec", start_rotvec), ("start_trans", start_trans),
                     ("r_tilde_rotvec", r_tilde_rotvec), ("t_tilde", t_tilde)):
-        arr = jnp.asarray(v, dtype)
-        if arr.shape != (3,) or not bool(jnp.all(jnp.isfinite(arr))):
+        try:
+            arr = np.asarray(v, np.float64)
+        except (TypeError, ValueError):
+            raise ValueError(f"{name} must be a finite 3-vector, got {v!r}") from None
+        if arr.shape != (3,) or not np.all(np.isfinite(arr)):
             raise ValueError(f"{name} must be a finite 3-vector, got {v!r}")
-    if not noise_px >= 0:
-        raise ValueError(f"noise_px must be ≥ 0, got {noise_px!r}")
+    for name, v in (("start_rotvec", start_rotvec), ("r_tilde_rotvec", r_tilde_rotvec)):
+        if np.linalg.norm(np.asarray(v, np.float64)) > np.pi + 1e-9:
+            raise ValueError(f"{name} is a rotation vector in radians; its angle must be ≤ π, got {v!r}")
+    if isinstance(noise_px, bool) or not isinstance(noise_px, (int, float, np.floating, np.integer)) \
+            or not (np.isfinite(noise_px) and noise_px >= 0):
+        raise ValueError(f"noise_px must be a finite number ≥ 0, got {noise_px!r}")
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
     return Trial(
         calibration=cam.Calibration(
             a_est=jnp.asarray(a_est, dtype),

@@ -23,7 +23,8 @@ _PANELS = (
     ("median_rot_err_all_deg", "median final rot. err, all trials (deg)", "cividis", None),
     ("median_trans_err_all_mm", "median final trans. err, all trials (mm)", "cividis", None),
 )
-_COLORS = ("tab:green", "tab:orange", "tab:red", "tab:purple", "black", "tab:brown", "tab:pink")
+#: one colour per outcome code (``len(_COLORS) == len(outcomes.Outcome)``, tested)
+_COLORS = ("tab:green", "tab:orange", "tab:red", "tab:purple", "black", "tab:brown", "tab:pink", "tab:gray")
 
 
 def _edges(v: np.ndarray) -> np.ndarray:

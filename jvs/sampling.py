@@ -82,7 +82,7 @@ class Range:
             raise ValueError(f"Range.low must be ≤ high, got low={self.low}, high={self.high}")
 
     @staticmethod
-    def of(value, name: str) -> "Range":
+    def of(value, name: str) -> Range:
         """A Range from a Range, a number (fixed) or a ``(low, high)`` pair; errors name ``name``."""
         if isinstance(value, Range):
             return value
@@ -163,7 +163,7 @@ class TrialDistribution:
                 bound = f"{'≥' if closed else '>'} {lo}" + (f" and ≤ {hi}" if hi is not None else "")
                 raise ValueError(f"{name} must be {bound}, got {r}")
 
-    def with_(self, **changes) -> "TrialDistribution":
+    def with_(self, **changes) -> TrialDistribution:
         """A copy with some fields replaced (validated)."""
         return dataclasses.replace(self, **changes)
 

@@ -37,10 +37,6 @@ class Target:
     edges: tuple = dataclasses.field(metadata=dict(static=True))
     lines_by_direction: tuple = dataclasses.field(metadata=dict(static=True))
 
-    @property
-    def n_points(self) -> int:
-        return self.corners.shape[0]
-
     def edge_samples(self, samples_per_edge: int) -> jax.Array:
         """Points along each edge, both corners included.
 

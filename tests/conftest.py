@@ -1,12 +1,10 @@
 """Test configuration: float64 and strict dtype promotion, shared scenes and compiled functions.
 
-Like diffrax's ``test/conftest.py`` we run with x64 and ``jax_numpy_dtype_promotion='strict'`` so
-that silent float32/float64 mixing fails loudly. Strict promotion is applied per test (autouse
-fixture) to the core modules listed in ``_STRICT_MODULES`` and to any test module that sets
-``JAX_STRICT_PROMOTION = True``: MuJoCo MJX itself does not run under it (tests/test_arm.py). ``jax_numpy_rank_promotion='raise'`` is NOT
-enabled: the library broadcasts by design in ``lie.Pose.apply`` (``(N, 3) + (3,)``), see
-``/tmp/core_bugs.md``; every broadcast in that mode would have to be written with explicit
-``[None, :]``.
+Like diffrax's ``test/conftest.py`` we run with x64 and ``jax_numpy_dtype_promotion='strict'``
+(for the whole suite) so that silent float32/float64 mixing fails loudly. MuJoCo MJX itself mixes
+bool and float arrays, so :func:`jvs.plants.mjx_arm._mjx_step` runs ``mjx.step`` under standard
+promotion. ``jax_numpy_rank_promotion='raise'`` is NOT enabled: the library broadcasts by design
+in ``lie.Pose.apply`` (``(N, 3) + (3,)``).
 
 Tests that need float32 build their inputs with explicit float32 dtypes.
 """
@@ -21,9 +19,9 @@ import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
-# The paper's believed intrinsics of its first and third experiments (section 3).
+# The paper's believed intrinsics of its first and third experiments (section 3, sets 1 and 3).
 A_EST_PAPER_1 = np.array([[100.0, 0.0, 220.0], [0.0, 100.0, 340.0], [0.0, 0.0, 1.0]])
-A_EST_PAPER_2 = np.array([[200.0, 0.0, 320.0], [0.0, 200.0, 240.0], [0.0, 0.0, 1.0]])
+A_EST_PAPER_3 = np.array([[200.0, 0.0, 320.0], [0.0, 200.0, 240.0], [0.0, 0.0, 1.0]])
 # A generic believed intrinsics (skew, anisotropic, off-centre) so that Ã is far from I.
 A_EST_GENERIC = np.array([[430.0, 6.0, 290.0], [0.0, 560.0, 265.0], [0.0, 0.0, 1.0]])
 
@@ -41,18 +39,7 @@ def skew_np(w) -> np.ndarray:
     return np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
 
 
-_STRICT_MODULES = {"test_lie", "test_camera_targets", "test_epipolar", "test_control_stability",
-                   "test_loop"}
-
-
-@pytest.fixture(autouse=True)
-def _strict_dtype_promotion(request):
-    mod = request.module
-    if mod.__name__.rsplit(".", 1)[-1] in _STRICT_MODULES or getattr(mod, "JAX_STRICT_PROMOTION", False):
-        with jax.numpy_dtype_promotion("strict"):
-            yield
-    else:
-        yield
+jax.config.update("jax_numpy_dtype_promotion", "strict")
 
 
 @pytest.fixture(scope="session")
@@ -83,14 +70,14 @@ def plant():
 
 @pytest.fixture(scope="session")
 def run_trial_jit():
-    """``loop.run_trial`` jitted once for the session (plant and cfg static)."""
+    """``loop.run_trial`` jitted once for the session (the LoopConfig is a static pytree)."""
     from jvs import loop
 
-    return jax.jit(loop.run_trial, static_argnums=(0, 3))
+    return jax.jit(loop.run_trial)
 
 
 @pytest.fixture(scope="session")
 def run_batch_jit():
     from jvs import loop
 
-    return jax.jit(loop.run_batch, static_argnums=(0, 3))
+    return jax.jit(loop.run_batch)

@@ -18,7 +18,8 @@ import numpy as np
 import pytest
 
 from jvs import control, lie, loop, outcomes
-from jvs.plants import arm, dh
+from jvs.plants import arm, dh, reach
+from jvs.plants import mjx_arm as mjx_arm_mod
 
 # Named tolerances.
 FK_TOL_C = 1e-9  # m / (rotation-matrix entry): MJCF (MuJoCo C, float64) vs DH in float64
@@ -57,6 +58,16 @@ def f32(x):
     return jnp.asarray(x, jnp.float32)
 
 
+#: the default scene's goal camera: the goal tool pose of an exact mount
+GOAL = lie.Pose(jnp.eye(3, dtype=jnp.float32), jnp.array([0.0, 0.0, -0.5], jnp.float32))
+
+
+def _check_start(plant, scene, trial):
+    """The start joints of one trial, refusing an unreachable start (as the config builder does)."""
+    start = jax.tree.map(lambda x: x[None], loop.start_tool_pose(scene, trial))
+    return reach.check_reachable(plant, start, what="trial start")
+
+
 def random_q(n, seed=0, margin=0.1):
     rng = np.random.default_rng(seed)
     lo = np.asarray(dh.PUMA560.qlim_lo) + margin
@@ -66,7 +77,7 @@ def random_q(n, seed=0, margin=0.1):
 
 @pytest.fixture(scope="module")
 def mj():
-    m = arm.load_mj_model()
+    m = mjx_arm_mod.load_mj_model()
     return m, mujoco.MjData(m)
 
 
@@ -77,7 +88,7 @@ def scene():
 
 @pytest.fixture(scope="module")
 def kin():
-    return arm.make_kinematic_arm()
+    return arm.make_kinematic_arm(GOAL)
 
 
 @pytest.fixture(scope="module")
@@ -94,7 +105,7 @@ def kj(kin):
 @pytest.fixture(scope="module")
 def mjx_arm():
     # One 10 ms physics step per 10 ms control period: no substep scan, the shortest compiles.
-    return arm.make_mjx_arm(control_dt=0.01, timestep=0.01)
+    return mjx_arm_mod.make_mjx_arm(GOAL, control_dt=0.01, timestep=0.01)
 
 
 @pytest.fixture(scope="module")
@@ -106,7 +117,7 @@ def cfg():
 def run():
     """``loop.run_trial`` jitted with the plant as an argument: plants that differ only in data
     (limits, base, thresholds) share one compilation."""
-    return jax.jit(loop.run_trial, static_argnums=(3,))
+    return jax.jit(loop.run_trial)
 
 
 @pytest.fixture(scope="module")
@@ -193,24 +204,24 @@ def test_ik_round_trip_and_reachability(kin, kj):
     assert int(kj["fault"](state)) == 0
     # a batch of poses at the API boundary (the IK is compiled once per plant configuration)
     both = jax.tree.map(lambda x, y: jnp.stack([x, y]), goal, target)
-    q = kin.check_reachable(both)
+    q = reach.check_reachable(kin, both)
     np.testing.assert_allclose(q[1], state.q, atol=1e-5)
     far = lie.Pose(jnp.eye(3, dtype=jnp.float32), f32([0.0, 0.0, -3.0]))
     with pytest.raises(ValueError, match="unreachable"):
-        kin.check_reachable(jax.tree.map(lambda x, y: jnp.stack([x, y]), goal, far))
+        reach.check_reachable(kin, jax.tree.map(lambda x, y: jnp.stack([x, y]), goal, far))
     # inside jit an unreachable start is an outcome, not an exception
     assert int(kj["fault"](kj["init"](far))) == outcomes.UNREACHABLE
 
 
 def test_bad_arguments_raise():
     with pytest.raises(ValueError, match="q_nom"):
-        arm.make_kinematic_arm(q_nom=(0.0, 0.0, math.pi, 0.0, 0.0, 0.0))
+        arm.make_kinematic_arm(GOAL, q_nom=(0.0, 0.0, math.pi, 0.0, 0.0, 0.0))
     with pytest.raises(ValueError, match="substeps"):
-        arm.make_kinematic_arm(substeps=0)
+        arm.make_kinematic_arm(GOAL, substeps=0)
     with pytest.raises(ValueError, match="whole multiple"):
-        arm.make_mjx_arm(control_dt=0.04, timestep=0.003)
+        mjx_arm_mod.make_mjx_arm(GOAL, control_dt=0.04, timestep=0.003)
     with pytest.raises(ValueError, match="kv"):
-        arm.load_mj_model(kv=[1.0, 2.0])
+        mjx_arm_mod.load_mj_model(kv=[1.0, 2.0])
 
 
 # ----------------------------------------------------------------------------- tracking
@@ -250,7 +261,7 @@ def test_latency_delays_one_period(kin, kj):
 
 def test_mjx_matches_mujoco_c(mjx_arm):
     """Same model, same initial state and servo commands: MJX vs mj_step."""
-    m = arm.load_mj_model(timestep=0.01)
+    m = mjx_arm_mod.load_mj_model(timestep=0.01)
     m.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_LIMIT)
     d = mujoco.MjData(m)
     q0 = np.asarray(dh.PUMA560_QN) + 0.1
@@ -263,7 +274,7 @@ def test_mjx_matches_mujoco_c(mjx_arm):
     phys = mjx_arm.data0.qpos.dtype  # MJX follows jax_enable_x64
     data = mjx_arm.data0.replace(qpos=jnp.asarray(q0, phys), ctrl=jnp.asarray(ctrl, phys))
     model = mjx_arm.model.tree_replace({"opt.timestep": jnp.asarray(0.01, phys)})
-    data, _ = jax.jit(lambda x: jax.lax.scan(lambda c, _: (arm._mjx_step(model, c), None), x, None, length=n))(data)
+    data, _ = jax.jit(lambda x: jax.lax.scan(lambda c, _: (mjx_arm_mod._mjx_step(model, c), None), x, None, length=n))(data)
     np.testing.assert_allclose(data.qpos, d.qpos, atol=MJX_VS_C_QPOS)
     np.testing.assert_allclose(data.qvel, d.qvel, atol=MJX_VS_C_QVEL)
     # servos settle: qvel ≈ ctrl · kv/(kv + b) (no friction feed-forward here)
@@ -304,7 +315,7 @@ def test_mjx_grad_through_steps(mjx_arm):
 @pytest.mark.parametrize("a_est", A_EST_PAPER, ids=["A_est1", "A_est2"])
 def test_closed_loop_converges_intrinsic_error(run_kin, kin, scene, a_est):
     trial = loop.make_trial(a_est, **START)
-    arm.check_trials(kin, scene, trial)
+    _check_start(kin, scene, trial)
     r = run_kin(trial)
     assert int(r.outcome) == outcomes.CONVERGED, outcomes.NAMES[int(r.outcome)]
     assert float(r.rot_err_deg) < 0.5 and float(r.trans_err_mm) < 2.0
@@ -316,7 +327,7 @@ def test_closed_loop_converges_mount_error(run_kin, kin, scene):
         np.asarray(scene.camera.a), r_tilde_rotvec=(0.3, 0.3, 0.3), t_tilde=(0.0, 0.06, 0.08), **START
     )
     assert abs(math.degrees(math.sqrt(0.27)) - 30) < 1 and abs(math.hypot(0.06, 0.08) - 0.1) < 1e-9
-    arm.check_trials(kin, scene, trial)
+    _check_start(kin, scene, trial)
     r = run_kin(trial)
     assert int(r.outcome) == outcomes.CONVERGED, outcomes.NAMES[int(r.outcome)]
     assert float(r.rot_err_deg) < 0.5 and float(r.trans_err_mm) < 2.0
@@ -332,7 +343,7 @@ def test_mjx_closed_loop_smoke(mjx_arm, scene):
 
 def test_joint_limit_ends_as_outcome(run, kin, scene, cfg):
     trial = loop.make_trial(A_EST_PAPER[1], **START)
-    q0 = arm.check_trials(kin, scene, trial)[0]
+    q0 = _check_start(kin, scene, trial)[0]
     # joint 4 may not move more than 1° either way from its start (it must move to reach qn)
     lo = np.asarray(kin.q_lo).copy()
     hi = np.asarray(kin.q_hi).copy()

@@ -6,8 +6,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-
 from conftest import A_EST_GENERIC, skew_np
+
 from jvs import camera as cam
 from jvs import lie, targets
 

@@ -26,13 +26,12 @@ def test_shipped_config_loads_and_runs_a_few_steps(path, tmp_path):
 
     from jvs import loop
 
-    cfg = cfgmod.load(path, ["stop.max_steps=3"])
-    assert cfg.stop.max_steps == 3
-    scene = cfgmod.build_scene(cfg)
-    plant = cfgmod.build_plant(cfg, scene)
-    trial = cfgmod.build_trial(cfg, scene)
-    cfgmod.check_reachable(cfg, plant, scene, trial)
-    res = jax.jit(loop.run_trial, static_argnums=3)(plant, scene, trial, cfgmod.build_loop_config(cfg))
+    cfg = cfgmod.load(path, ["loop.max_steps=3"])
+    assert cfg.loop.max_steps == 3
+    setup = cfgmod.build(cfg)
+    trial = cfgmod.build_trial(cfg, setup)
+    cfgmod.check_reachable(setup, trial)
+    res = jax.jit(loop.run_trial)(setup.plant, setup.scene, trial, setup.loop)
     assert int(res.steps) <= 3
     assert np.isfinite(float(res.trans_err_mm))
 
@@ -44,7 +43,7 @@ def test_overrides_and_round_trip():
     )
     assert cfg.sweep.n_trials == 20000
     assert cfg.trial.a_est[0] == (100.0, 0.0, 220.0)
-    assert cfg.control.literal is True
+    assert cfg.control["literal"] is True
     assert cfg.sweep.distribution.r_tilde_deg.high == 60.0
     assert cfgmod.from_dict(cfgmod.to_dict(cfg)) == cfg
 
@@ -54,12 +53,14 @@ BAD = [
     ({"sweep": {"n_trail": 3}}, [], "sweep.n_trail", "unknown key"),
     ({"bogus": 1}, [], "bogus", "unknown key"),
     ({"camera": {"focal": 3}}, [], "camera.focal", "unknown key"),
-    ({"stop": {"max_steps": "a"}}, [], "stop.max_steps", "integer"),
-    ({"stop": {"max_steps": 2.5}}, [], "stop.max_steps", "integer"),
-    ({"stop": {"max_steps": 0}}, [], "stop.max_steps", "≥ 1"),
-    ({"stop": {"dt": 0}}, [], "stop.dt", "> 0"),
-    ({"stop": {"d_px": -1}}, [], "stop.d_px", "≥ 0"),
-    ({"stop": {"theta_deg": 200}}, [], "stop.theta_deg", "[0, 180]"),
+    ({"loop": {"max_steps": "a"}}, [], "loop.max_steps", "integer"),
+    ({"loop": {"max_steps": 2.5}}, [], "loop.max_steps", "integer"),
+    ({"loop": {"max_steps": 0}}, [], "loop.max_steps", "≥ 1"),
+    ({"loop": {"dt": 0}}, [], "loop.dt", "> 0"),
+    ({"loop": {"stop_d_px": -1}}, [], "loop.stop_d_px", "≥ 0"),
+    ({"loop": {"stop_theta_deg": 200}}, [], "loop.stop_theta_deg", "[0, 180]"),
+    ({"stop": {"d_px": 1}}, [], "stop", "moved to loop.stop_d_px"),
+    ({"control": {"law": "ibvs"}}, [], "control.law", "moved to loop.law"),
     ({"camera": {"fx": -1}}, [], "camera.fx", "> 0"),
     ({"camera": {"fy": 0}}, [], "camera.fy", "> 0"),
     ({"camera": {"width": 4}}, [], "camera.width", "≥ 16"),
@@ -78,8 +79,8 @@ BAD = [
     ({"trial": {"noise_px": -0.1}}, [], "trial.noise_px", "≥ 0"),
     ({"trial": {"seed": -3}}, [], "trial.seed", "≥ 0"),
     ({"trial": {"start_trans_m": [0, "x", 0]}}, [], "trial.start_trans_m[1]", "finite number"),
-    ({"estimator": {"kind": "magic"}}, [], "estimator.kind", "must be one of"),
-    ({"estimator": {"samples_per_edge": 1}}, [], "estimator.samples_per_edge", "≥ 2"),
+    ({"loop": {"estimator": "magic"}}, [], "loop.estimator", "must be one of"),
+    ({"loop": {"samples_per_edge": 1}}, [], "loop.samples_per_edge", "≥ 2"),
     ({"control": {"k_v": 0}}, [], "control.k_v", "> 0"),
     ({"control": {"literal": "yes"}}, [], "control.literal", "true or false"),
     ({"plant": {"kind": "puma"}}, [], "plant.kind", "must be one of"),
@@ -89,10 +90,11 @@ BAD = [
     ({"sweep": {"grid": {"x": {"name": "r_tilde_deg", "low": 0, "high": 1, "n": 2}}}}, [], "sweep.grid", "both axes"),
     ({"sweep": {"chunk_size": 0}}, [], "sweep.chunk_size", "≥ 1"),
     ({"output": {"dir": ""}}, [], "output.dir", "non-empty"),
-    ({"stop": 3}, [], "stop", "mapping"),
+    ({"loop": 3}, [], "loop", "mapping"),
+    ({"control": 3}, [], "control", "mapping"),
     ({}, ["sweep.n_trials"], "override 'sweep.n_trials'", "KEY=VALUE"),
-    ({}, ["stop.max_steps=[1"], "stop.max_steps", "cannot parse"),
-    ({"stop": {"max_steps": 5}}, ["stop.max_steps.x=1"], "stop.max_steps.x", "not a mapping"),
+    ({}, ["loop.max_steps=[1"], "loop.max_steps", "cannot parse"),
+    ({"loop": {"max_steps": 5}}, ["loop.max_steps.x=1"], "loop.max_steps.x", "not a mapping"),
 ]
 
 
@@ -113,22 +115,24 @@ def test_missing_and_invalid_files(tmp_path):
     with pytest.raises(cfgmod.ConfigError, match="not found"):
         cfgmod.load(str(tmp_path / "nope.yaml"))
     bad = tmp_path / "bad.yaml"
-    bad.write_text("stop: [1, 2\n")
+    bad.write_text("loop: [1, 2\n")
     with pytest.raises(cfgmod.ConfigError, match="not valid YAML"):
         cfgmod.load(str(bad))
 
 
 def test_cli_user_error_is_one_line_without_traceback(tmp_path, capsys):
     cfg = tmp_path / "c.yaml"
-    cfg.write_text(yaml.safe_dump({"stop": {"max_steps": -1}}))
+    cfg.write_text(yaml.safe_dump({"loop": {"max_steps": -1}}))
     assert cli.main(["run", str(cfg)]) == 2
     err = capsys.readouterr().err
-    assert "stop.max_steps" in err and "Traceback" not in err
+    assert "loop.max_steps" in err and "Traceback" not in err
     assert len(err.strip().splitlines()) == 1
 
 
-def _tiny(tmp_path, extra=None) -> str:
-    data = {"stop": {"max_steps": 30, "d_px": 2.0, "theta_deg": 1.0}, "trial": {"noise_px": 0.0}}
+def _tiny(tmp_path, extra=None, trial=True) -> str:
+    data = {"loop": {"max_steps": 30, "stop_d_px": 2.0, "stop_theta_deg": 1.0}}
+    if trial:
+        data["trial"] = {"noise_px": 0.0}
     data.update(extra or {})
     path = tmp_path / "tiny.yaml"
     path.write_text(yaml.safe_dump(data))
@@ -144,7 +148,8 @@ def test_cli_run_and_plot(tmp_path):
     summary = json.loads((out / "summary.json").read_text())
     assert summary["steps"] <= 30
     resolved = cfgmod.load(str(out / "config.yaml"))
-    assert resolved.stop.max_steps == 30  # the resolved config reloads to the same settings
+    assert resolved.loop.max_steps == 30  # the resolved config reloads to the same settings
+    assert yaml.safe_load((out / "config.yaml").read_text())["command"] == "run"
     os.remove(out / "features.png")
     assert cli.main(["plot", str(out)]) == 0
     assert (out / "features.png").exists()
@@ -157,7 +162,7 @@ def test_cli_plot_refuses_a_folder_without_a_run(tmp_path, capsys):
 
 def test_cli_sweep(tmp_path):
     out = tmp_path / "sweep"
-    path = _tiny(tmp_path, {"sweep": {"n_trials": 8, "chunk_size": 4}})
+    path = _tiny(tmp_path, {"sweep": {"n_trials": 8, "chunk_size": 4, "block_size": 4}}, trial=False)
     assert cli.main(["sweep", path, "--out", str(out)]) == 0
     summary = json.loads((out / "summary.json").read_text())
     assert summary["n_trials"] == 8
@@ -186,10 +191,10 @@ def test_every_command_has_help(capsys):
 
 def test_cli_resume_into_a_different_sweep_is_a_one_line_error(tmp_path, capsys):
     out = tmp_path / "sweep"
-    path = _tiny(tmp_path, {"sweep": {"n_trials": 4, "chunk_size": 4}})
+    path = _tiny(tmp_path, {"sweep": {"n_trials": 4, "chunk_size": 4, "block_size": 4}}, trial=False)
     assert cli.main(["sweep", path, "--out", str(out)]) == 0
     capsys.readouterr()
-    assert cli.main(["sweep", path, "stop.max_steps=31", "--out", str(out)]) == 2
+    assert cli.main(["sweep", path, "loop.max_steps=31", "--out", str(out)]) == 2
     err = capsys.readouterr().err
     assert err.startswith("jvs sweep: error: output.dir") and "Traceback" not in err
 
@@ -200,8 +205,39 @@ def test_cli_options_may_follow_overrides_and_bad_counts_are_refused(tmp_path, c
         cli.main(["worst-case", path, "--starts", "0"])
     assert info.value.code == 2 and "must be > 0" in capsys.readouterr().err
     out = tmp_path / "r"
-    assert cli.main(["run", path, "stop.max_steps=4", "--out", str(out), "trial.seed=2"]) == 0
+    assert cli.main(["run", path, "loop.max_steps=4", "--out", str(out), "trial.seed=2"]) == 0
     assert cfgmod.load(str(out / "config.yaml")).trial.seed == 2
+
+
+def test_scientific_notation_is_a_number(tmp_path):
+    """YAML 1.2 floats: PyYAML alone reads 3e-4 as a string."""
+    cfg = cfgmod.from_dict({}, ["control.k_v=3e-4", "trial.noise_px=1e-3", "loop.max_steps=1e2"])
+    assert cfg.control["k_v"] == 3e-4 and cfg.trial.noise_px == 1e-3 and cfg.loop.max_steps == 100
+    path = tmp_path / "sci.yaml"
+    path.write_text("control:\n  k_v: 3e-4\n")
+    assert cfgmod.load(str(path)).control["k_v"] == 3e-4
+
+
+@pytest.mark.parametrize(
+    "command, data, key",
+    [
+        ("run", {"sweep": {"n_trials": 3}}, "sweep"),
+        ("sweep", {"trial": {"noise_px": 0.1}}, "trial"),
+        ("reproduce", {"trial": {"a_est": [[100, 0, 220], [0, 100, 340], [0, 0, 1]]}}, "trial.a_est"),
+        ("worst-case", {"trial": {"r_tilde_rotvec_deg": [1, 0, 0]}}, "trial.r_tilde_rotvec_deg"),
+    ],
+)
+def test_a_section_the_command_does_not_read_is_an_error(command, data, key):
+    with pytest.raises(cfgmod.ConfigError) as info:
+        cfgmod.from_dict(data, [], command)
+    assert str(info.value).startswith(key) and f"`jvs {command}` does not read" in str(info.value)
+
+
+def test_resolved_config_records_only_what_the_command_read():
+    cfg = cfgmod.from_dict({"loop": {"max_steps": 7}})
+    assert set(cfgmod.to_dict(cfg, "sweep")) == {"camera", "target", "loop", "control", "plant", "sweep", "output"}
+    assert cfgmod.to_dict(cfg, "reproduce")["trial"] == {"noise_px": 0.0, "seed": 0}
+    assert cfgmod.from_dict(cfgmod.to_dict(cfg, "sweep"), [], "sweep").loop == cfg.loop
 
 
 def test_trial_vectors_must_be_flat():

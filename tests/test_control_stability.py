@@ -6,10 +6,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from conftest import A_EST_GENERIC, A_EST_PAPER_1, A_EST_PAPER_3, random_rotations, skew_np
 from scipy.spatial.transform import Rotation
 
-from conftest import A_EST_GENERIC, A_EST_PAPER_1, A_EST_PAPER_2, random_rotations, skew_np
-from jvs import control, epipolar as ep, lie, stability
+from jvs import control, lie, stability
+from jvs import epipolar as ep
 
 A_TRUE = np.array([[500.0, 0.0, 320.0], [0.0, 500.0, 240.0], [0.0, 0.0, 1.0]])
 
@@ -25,7 +26,7 @@ def test_pose_control_eqs_9_10(literal):
     axis = np.array([0.0, 0.6, 0.8])
     t1, t2 = np.array([1.0, 0.0, 0.0]), np.array([0.0, 0.0, 1.0])
     gains = control.Gains(jnp.asarray(2.0), jnp.asarray(1e-3), literal)
-    tw = np.asarray(control.pose_control(gains, _est(0.7, axis, t1, t2, 150.0)))
+    tw = np.asarray(control.pose_control(gains, None, None, _est(0.7, axis, t1, t2, 150.0)))
     np.testing.assert_allclose(tw[:3], -2.0 * np.sin(0.7) * axis, atol=1e-15)
     direction = t1 if literal else t2
     np.testing.assert_allclose(tw[3:], -1e-3 * 150.0 * direction, atol=1e-15)
@@ -35,10 +36,10 @@ def test_pose_control_equilibria_and_gradients():
     g = control.Gains.default(jnp.float64)
 
     def f(theta, d):
-        return jnp.sum(control.pose_control(g, _est(theta, [0.0, 0.0, 1.0], [1, 0, 0], [0, 1, 0], d)) ** 2)
+        return jnp.sum(control.pose_control(g, None, None, _est(theta, [0.0, 0.0, 1.0], [1, 0, 0], [0, 1, 0], d)) ** 2)
 
     for theta in (0.0, np.pi):
-        tw = control.pose_control(g, _est(theta, [0.0, 0.0, 1.0], [1, 0, 0], [0, 1, 0], 0.0))
+        tw = control.pose_control(g, None, None, _est(theta, [0.0, 0.0, 1.0], [1, 0, 0], [0, 1, 0], 0.0))
         np.testing.assert_allclose(tw, 0.0, atol=1e-15)
         gr = jax.grad(f, argnums=(0, 1))(jnp.asarray(theta), jnp.asarray(0.0))
         assert all(np.isfinite(float(x)) for x in gr)
@@ -65,7 +66,7 @@ def _margin_np(a_true, a_est, r_tilde):
     return np.linalg.eigvalsh(0.5 * (m + m.T)).min()
 
 
-@pytest.mark.parametrize("a_est", [A_TRUE, A_EST_GENERIC, A_EST_PAPER_1, A_EST_PAPER_2])
+@pytest.mark.parametrize("a_est", [A_TRUE, A_EST_GENERIC, A_EST_PAPER_1, A_EST_PAPER_3])
 def test_theorem1_margin_against_numpy(rng, a_est):
     for rv in [np.zeros(3), *random_rotations(rng, 6, np.pi)]:
         r = Rotation.from_rotvec(rv).as_matrix()

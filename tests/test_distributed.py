@@ -26,10 +26,11 @@ SCRIPT = textwrap.dedent(
     if count == 1 and len(sys.argv) > 2:  # the reference: one process, whole batch
         import numpy as np
         from jvs import sweep
-        m = sweep.sweep(KinematicPlant(), scene, trials, cfg, chunk_size=4, progress=False)
+        m = sweep.sweep(KinematicPlant(), scene, trials, cfg, chunk_size=4, block_size=4, progress=False)
         np.savez(sys.argv[2], **m)
     else:
-        distributed.run_share(KinematicPlant(), scene, trials, cfg, out, pid, count, chunk_size=4, progress=False)
+        distributed.run_share(KinematicPlant(), scene, trials, cfg, out, pid, count, chunk_size=4, block_size=4,
+                               progress=False)
     """
 )
 

@@ -14,18 +14,23 @@ Tolerances.
 
 from __future__ import annotations
 
+import dataclasses
+
 import cv2
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from conftest import A_EST_GENERIC, A_EST_PAPER_1, random_rotations, skew_np
 from scipy.spatial.transform import Rotation
 
-from conftest import A_EST_GENERIC, A_EST_PAPER_1, random_rotations, skew_np
 from jvs import camera as cam
-from jvs import control, epipolar as ep, lie
+from jvs import control, lie
+from jvs import epipolar as ep
 
 N_POSES = 200
+
+KEY = jax.random.PRNGKey(0)  # the estimators are deterministic; their signature takes a key
 
 
 def _unit(x):
@@ -81,7 +86,8 @@ def batch(request, rng, scene64, scene32):
     goal, cur, in_front = _make_batch(scene, rv, t, dtype)
     a_est = jnp.asarray(A_EST_GENERIC, dtype)
     lines = scene.target.lines_by_direction
-    est = jax.jit(jax.vmap(lambda c: ep.estimate_vanishing(c, goal, a_est, lines)))(cur)
+    ctx = ep.make_context(a_est, goal, lines)
+    est = jax.jit(jax.vmap(lambda c: ep.estimate_vanishing(ctx, c, KEY)))(cur)
     truth = _truth(np.asarray(scene.camera.a, np.float64), A_EST_GENERIC, rv, t)
     return dict(dtype=dtype, scene=scene, goal=goal, cur=cur, est=est, truth=truth,
                 mask=in_front, tnorm=np.linalg.norm(t, axis=1), rv=rv, t=t)
@@ -315,7 +321,7 @@ def _rot_and_control(h, a_est):
     z = jnp.zeros(3, h.dtype)
     est = ep.Estimate(h_inf=h, theta=theta, axis=axis, t_target=z, t_current=z,
                       d=jnp.zeros((), h.dtype), ok=jnp.array(True))
-    tw = control.pose_control(control.Gains.default(h.dtype), est)
+    tw = control.pose_control(control.Gains.default(h.dtype), None, None, est)
     return theta, axis, tw
 
 
@@ -362,7 +368,8 @@ def test_essential_estimator_exact_with_exact_intrinsics(scene64):
     goal, cur, m = _make_batch(scene64, rv, t, jnp.float64)
     a = scene64.camera.a
     m = m & (np.linalg.norm(t, axis=1) > 0.005)
-    est = jax.jit(jax.vmap(lambda c: ep.estimate_essential(c, goal, a)))(cur)
+    ctx = ep.make_context(a, goal)
+    est = jax.jit(jax.vmap(lambda c: ep.estimate_essential(ctx, c, KEY)))(cur)
     r_e = jax.jit(jax.vmap(lambda c: ep.rotation_from_essential(
         ep.fundamental_matrix(goal.corners, c.corners), a, goal.corners, c.corners)))(cur)
     tr = _truth(np.asarray(a), np.asarray(a), rv, t)
@@ -380,7 +387,8 @@ def test_essential_estimator_is_biased_under_calibration_error(scene64):
     rv, t = _poses(rng, 10)
     goal, cur, m = _make_batch(scene64, rv, t, jnp.float64)
     a_est = jnp.asarray(A_EST_PAPER_1)
-    est = jax.jit(jax.vmap(lambda c: ep.estimate_essential(c, goal, a_est)))(cur)
+    ctx = ep.make_context(a_est, goal)
+    est = jax.jit(jax.vmap(lambda c: ep.estimate_essential(ctx, c, KEY)))(cur)
     theta = np.linalg.norm(rv, axis=1)
     assert np.abs(np.asarray(est.theta) - theta)[m].max() > 1e-3
 
@@ -393,10 +401,11 @@ def test_oracle_estimator_exact(scene64, a_est):
     a = scene64.camera.a
     a_est_j = jnp.asarray(a_est)
 
+    ctx = ep.make_context(a_est_j, goal)
+
     def one(c, rv, t):
-        truth = ep.Truth(rel=lie.Pose(lie.so3_exp(rv), t), a_true=a, key=jax.random.PRNGKey(1),
-                         noise=jnp.asarray(0.0))
-        return ep.estimate_oracle(c, goal, a_est_j, truth)
+        truth = ep.Truth(rel=lie.Pose(lie.so3_exp(rv), t), a_true=a, noise=jnp.asarray(0.0))
+        return ep.estimate_oracle(dataclasses.replace(ctx, truth=truth), c, jax.random.PRNGKey(1))
 
     est = jax.jit(jax.vmap(one))(cur, jnp.asarray(rv), jnp.asarray(t))
     tr = _truth(np.asarray(a), a_est, rv, t)

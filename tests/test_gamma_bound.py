@@ -23,7 +23,7 @@ def _lyapunov_rate(gamma, rel, a_true, a_est, r_tilde, t_tilde, points_goal, gai
         h_inf=jnp.eye(3, dtype=r.dtype), theta=theta, axis=lie.normalize(at @ mu), t_target=lie.normalize(at @ t),
         t_current=lie.normalize(at @ (r.T @ t)), d=d, ok=jnp.array(True),
     )
-    xi_cam = lie.adjoint(lie.Pose(r_tilde, t_tilde)) @ control.pose_control(gains, est)  # eq 11
+    xi_cam = lie.adjoint(lie.Pose(r_tilde, t_tilde)) @ control.pose_control(gains, None, None, est)  # eq 11
     w_c, v_c = xi_cam[:3], xi_cam[3:]
     # d/dt 2(3 − tr R) = −2 tr(R J(ω)) = 4 sin θ μᵀω;  d/dt γ‖T‖² = 2γ Tᵀ R v (body velocity)
     return 4.0 * jnp.sin(theta) * (mu @ w_c) + 2.0 * gamma * (t @ (r @ v_c))

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -30,7 +32,7 @@ def test_interaction_matrix_is_the_image_jacobian():
 
 @pytest.fixture(scope="module")
 def run():
-    return jax.jit(loop.run_trial, static_argnums=3)
+    return jax.jit(loop.run_trial)
 
 
 def _trial(scene, a_est, gains):
@@ -40,7 +42,8 @@ def _trial(scene, a_est, gains):
 
 def test_ibvs_converges_with_exact_calibration(run):
     scene = loop.default_scene()
-    res = run(KinematicPlant(), scene, _trial(scene, scene.camera.a, control.IBVSGains.default()), loop.LoopConfig(max_steps=300))
+    res = run(KinematicPlant(), scene, _trial(scene, scene.camera.a, control.IBVSGains.default()),
+              loop.LoopConfig(max_steps=300, law="ibvs"))
     assert int(res.outcome) == outcomes.CONVERGED
     assert float(res.trans_err_mm) < 1.0 and float(res.rot_err_deg) < 0.2
 
@@ -51,18 +54,24 @@ def test_paper_law_is_robust_where_ibvs_is_slowed(run):
     a1 = [[100.0, 0.0, 220.0], [0.0, 100.0, 340.0], [0.0, 0.0, 1.0]]
     cfg = loop.LoopConfig(max_steps=600)
     to = run(KinematicPlant(), scene, _trial(scene, a1, control.Gains.default()), cfg)
-    ib = run(KinematicPlant(), scene, _trial(scene, a1, control.IBVSGains.default()), cfg)
+    ib = run(KinematicPlant(), scene, _trial(scene, a1, control.IBVSGains.default()), dataclasses.replace(cfg, law="ibvs"))
     assert int(to.outcome) == outcomes.CONVERGED
     assert int(ib.outcome) != outcomes.CONVERGED and float(ib.trans_err_mm) > 10 * float(to.trans_err_mm)
 
 
 def test_config_builds_ibvs_and_validates():
-    cfg = cfgmod.from_dict({"control": {"law": "ibvs", "z_goal_m": 0.6}})
+    cfg = cfgmod.from_dict({"loop": {"law": "ibvs"}, "control": {"z_goal": 0.6}})
     g = cfgmod.build_gains(cfg)
     assert isinstance(g, control.IBVSGains) and float(g.z_goal) == pytest.approx(0.6)
-    with pytest.raises(cfgmod.ConfigError, match="control.interaction"):
-        cfgmod.from_dict({"control": {"interaction": "average"}})
-    with pytest.raises(cfgmod.ConfigError, match="control.law"):
-        cfgmod.from_dict({"control": {"law": "pbvs"}})
+    with pytest.raises(cfgmod.ConfigError, match="control.interaction|control:.*interaction"):
+        cfgmod.from_dict({"loop": {"law": "ibvs"}, "control": {"interaction": "average"}})
+    with pytest.raises(cfgmod.ConfigError, match="loop.law"):
+        cfgmod.from_dict({"loop": {"law": "pbvs"}})
+    with pytest.raises(cfgmod.ConfigError, match="control.k_omega.*unknown gain of law 'ibvs'"):
+        cfgmod.from_dict({"loop": {"law": "ibvs"}, "control": {"k_omega": 1.0}})
+    with pytest.raises(ValueError, match="law 'taylor_ostrowski' needs trial.gains of type Gains"):
+        scene = loop.default_scene()
+        loop.run_trial(KinematicPlant(), scene, _trial(scene, scene.camera.a, control.IBVSGains.default()),
+                       loop.LoopConfig(max_steps=2))
     with pytest.raises(ValueError, match="interaction"):
         control.IBVSGains(jnp.asarray(1.0), jnp.asarray(0.5), "average")

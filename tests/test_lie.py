@@ -7,10 +7,10 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 import scipy.linalg
+from conftest import random_rotations, skew_np
 from jax.test_util import check_grads
 from scipy.spatial.transform import Rotation
 
-from conftest import random_rotations, skew_np
 from jvs import lie
 
 # float64 tolerances: every function here is closed form, so only rounding remains.

@@ -11,8 +11,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from conftest import A_EST_PAPER_1, A_EST_PAPER_3
 
-from conftest import A_EST_PAPER_1, A_EST_PAPER_2
 from jvs import lie, loop, outcomes, stability
 
 CFG = loop.LoopConfig(max_steps=300)
@@ -29,7 +29,7 @@ def _a_true(scene):
 CASES = {
     "exact": lambda a: dict(a_est=a),
     "paper_A1": lambda a: dict(a_est=A_EST_PAPER_1),
-    "paper_A2": lambda a: dict(a_est=A_EST_PAPER_2),
+    "paper_A2": lambda a: dict(a_est=A_EST_PAPER_3),
     "mount_30deg_10cm": lambda a: dict(a_est=a, **MOUNT_30DEG_10CM),
     "paper_A1_and_mount": lambda a: dict(a_est=A_EST_PAPER_1, **MOUNT_30DEG_10CM),
 }
@@ -87,7 +87,7 @@ def _trials(a, dtype):
         dict(a_est=a, noise_px=0.0, seed=0, **START),
         dict(a_est=A_EST_PAPER_1, noise_px=0.3, seed=1, start_rotvec=(0.05, 0.1, -0.1),
              start_trans=(-0.02, 0.03, 0.04)),
-        dict(a_est=A_EST_PAPER_2, noise_px=0.1, seed=2, **MOUNT_30DEG_10CM, **START),
+        dict(a_est=A_EST_PAPER_3, noise_px=0.1, seed=2, **MOUNT_30DEG_10CM, **START),
     ]
     return [loop.make_trial(dtype=dtype, **s) for s in specs]
 

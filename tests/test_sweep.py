@@ -6,6 +6,7 @@ compiled shapes (chunk 24 and chunk 10), so the whole file stays well under two 
 
 from __future__ import annotations
 
+import functools
 import os
 import subprocess
 import sys
@@ -16,11 +17,15 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jvs import loop, outcomes, sampling, stability
+from jvs import loop, outcomes, sampling, stability, summary
+from jvs import metrics as metrics_mod
 from jvs import sweep as sw
 from jvs.plants.kinematic import KinematicPlant
 
 N = 24
+#: trials per compiled call in these tests (small: CPU)
+BLOCK = 8
+_sweep = functools.partial(sw.sweep, block_size=BLOCK)
 CFG = loop.LoopConfig(estimator="oracle", max_steps=40)
 DIST = sampling.TrialDistribution(
     focal_scale_x=(0.7, 1.4),
@@ -45,12 +50,12 @@ def batch(scene):
 @pytest.fixture(scope="module")
 def reference(scene, batch):
     """The uninterrupted, unchunked sweep (one chunk of 24)."""
-    return sw.sweep(KinematicPlant(), scene, batch[0], CFG, chunk_size=N, progress=False)
+    return _sweep(KinematicPlant(), scene, batch[0], CFG, chunk_size=N, progress=False)
 
 
 def _assert_same(a, b):
-    assert set(a) == set(b) == set(sw.METRICS)
-    for k in sw.METRICS:
+    assert set(a) == set(b) == set(metrics_mod.METRICS)
+    for k in metrics_mod.METRICS:
         np.testing.assert_array_equal(a[k], b[k], err_msg=k)
 
 
@@ -62,7 +67,7 @@ def test_sampling_reproducible_by_seed(scene):
     t2, p2 = sampling.sample(DIST, scene, 16, seed=7)
     t3, _ = sampling.sample(DIST, scene, 16, seed=8)
     t4, p4 = sampling.sample(DIST, scene, 5, seed=7)  # trial i does not depend on n
-    for a, b, c, d in zip(*(jax.tree.leaves(t) for t in (t1, t2, t3, t4))):
+    for a, b, _c, d in zip(*(jax.tree.leaves(t) for t in (t1, t2, t3, t4))):
         np.testing.assert_array_equal(a, b)
         np.testing.assert_array_equal(np.asarray(a)[:5], d)
     assert not np.array_equal(t1.calibration.a_est, t3.calibration.a_est)
@@ -135,15 +140,15 @@ def test_bad_sample_and_sweep_inputs_raise_naming_field(scene, batch):
         sampling.grid(DIST, scene, ax, sampling.Axis("focal_scale_x", 0.5, 2.0, 2), 1)
     trials = batch[0]
     with pytest.raises(ValueError, match="chunk_size"):
-        sw.sweep(KinematicPlant(), scene, trials, CFG, chunk_size=0, progress=False)
+        _sweep(KinematicPlant(), scene, trials, CFG, chunk_size=0, progress=False)
     with pytest.raises(ValueError, match="keep_trajectory"):
-        sw.sweep(KinematicPlant(), scene, trials, loop.LoopConfig(keep_trajectory=True), progress=False)
+        _sweep(KinematicPlant(), scene, trials, loop.LoopConfig(keep_trajectory=True), progress=False)
     with pytest.raises(ValueError, match="cfg"):
-        sw.sweep(KinematicPlant(), scene, trials, "oracle", progress=False)
+        _sweep(KinematicPlant(), scene, trials, "oracle", progress=False)
     ragged = jax.tree.map(lambda x: x, trials)
     ragged = type(trials)(**{**vars(ragged), "noise_px": jnp.zeros(N + 1, jnp.float32)})
     with pytest.raises(ValueError, match="leading batch axis"):
-        sw.sweep(KinematicPlant(), scene, ragged, CFG, progress=False)
+        _sweep(KinematicPlant(), scene, ragged, CFG, progress=False)
 
 
 # --------------------------------------------------------------------------- sweep
@@ -157,7 +162,7 @@ def test_reference_is_plausible(reference):
 
 
 def test_chunked_equals_unchunked(scene, batch, reference):
-    chunked = sw.sweep(KinematicPlant(), scene, batch[0], CFG, chunk_size=10, progress=False)
+    chunked = _sweep(KinematicPlant(), scene, batch[0], CFG, chunk_size=10, progress=False)
     _assert_same(chunked, reference)
 
 
@@ -171,13 +176,13 @@ def test_resume_after_interruption_equals_uninterrupted(scene, batch, reference,
             raise KeyboardInterrupt
 
     with pytest.raises(KeyboardInterrupt):
-        sw.sweep(KinematicPlant(), scene, batch[0], CFG, chunk_size=10, out_dir=out, progress=False,
+        _sweep(KinematicPlant(), scene, batch[0], CFG, chunk_size=10, out_dir=out, progress=False,
                  on_chunk=stop_after_two)
     names = sorted(os.listdir(out))
     assert names == ["chunk_00000.npz", "chunk_00001.npz", "manifest.json"], names  # no partial file
 
     resumed_seen = []
-    resumed = sw.sweep(KinematicPlant(), scene, batch[0], CFG, chunk_size=10, out_dir=out, progress=False,
+    resumed = _sweep(KinematicPlant(), scene, batch[0], CFG, chunk_size=10, out_dir=out, progress=False,
                        on_chunk=lambda i, d: resumed_seen.append(i))
     assert resumed_seen == [2]  # only the missing chunk ran
     _assert_same(resumed, reference)
@@ -188,7 +193,7 @@ def test_resume_after_interruption_equals_uninterrupted(scene, batch, reference,
     with open(os.path.join(out, "chunk_00002.npz.tmp.999"), "wb") as fh:
         fh.write(b"half a file")
     again_seen = []
-    again = sw.sweep(KinematicPlant(), scene, batch[0], CFG, chunk_size=10, out_dir=out, progress=False,
+    again = _sweep(KinematicPlant(), scene, batch[0], CFG, chunk_size=10, out_dir=out, progress=False,
                      on_chunk=lambda i, d: again_seen.append(i))
     assert again_seen == [1]
     assert not any(".tmp." in n for n in os.listdir(out))
@@ -197,11 +202,11 @@ def test_resume_after_interruption_equals_uninterrupted(scene, batch, reference,
     # Different inputs or chunking into the same folder: refused before anything runs.
     other = sampling.sample(DIST, scene, N, seed=4)[0]
     with pytest.raises(ValueError, match="inputs_hash"):
-        sw.sweep(KinematicPlant(), scene, other, CFG, chunk_size=10, out_dir=out, progress=False)
+        _sweep(KinematicPlant(), scene, other, CFG, chunk_size=10, out_dir=out, progress=False)
     with pytest.raises(ValueError, match="chunk_size"):
-        sw.sweep(KinematicPlant(), scene, batch[0], CFG, chunk_size=12, out_dir=out, progress=False)
+        _sweep(KinematicPlant(), scene, batch[0], CFG, chunk_size=12, out_dir=out, progress=False)
     with pytest.raises(ValueError, match="inputs_hash"):
-        sw.sweep(KinematicPlant(), scene, batch[0], loop.LoopConfig(estimator="oracle", max_steps=41),
+        _sweep(KinematicPlant(), scene, batch[0], loop.LoopConfig(estimator="oracle", max_steps=41),
                  chunk_size=10, out_dir=out, progress=False)
 
 
@@ -218,8 +223,8 @@ _SHARDED = textwrap.dedent(
                                       start_rot_deg=(2.0, 8.0), start_trans_mm=(5.0, 30.0))
     trials, _ = sampling.sample(dist, scene, 22, seed=5)
     cfg = loop.LoopConfig(estimator="oracle", max_steps=40)
-    many = sw.sweep(KinematicPlant(), scene, trials, cfg, chunk_size=10, progress=False)  # pad 10 -> 12
-    one = sw.sweep(KinematicPlant(), scene, trials, cfg, chunk_size=10, progress=False,
+    many = sw.sweep(KinematicPlant(), scene, trials, cfg, chunk_size=10, block_size=3, progress=False)  # 4 x 3
+    one = sw.sweep(KinematicPlant(), scene, trials, cfg, chunk_size=10, block_size=3, progress=False,
                    devices=jax.devices()[:1])
     for k in sw.METRICS:
         np.testing.assert_array_equal(many[k], one[k], err_msg=k)
@@ -250,7 +255,7 @@ def test_cell_summary_hand_checked():
         margin=np.array([0.5, 0.4, -0.1, 0.2, -0.3, -0.5]),
         gamma_bound=np.zeros(6),
     )
-    s = sw.cell_summary(m, np.array([0, 0, 0, 0, 2, 2]), 3)
+    s = summary.cell_summary(m, np.array([0, 0, 0, 0, 2, 2]), 3)
     np.testing.assert_array_equal(s["n"], [4, 0, 2])
     np.testing.assert_allclose(s["convergence_rate"], [0.5, np.nan, 0.5])
     np.testing.assert_allclose(s["median_steps"], [20.0, np.nan, 7.0])
@@ -264,8 +269,8 @@ def test_cell_summary_hand_checked():
     np.testing.assert_array_equal(s["counts"][0], [2, 1, 1] + [0] * (len(outcomes.NAMES) - 3))
     np.testing.assert_array_equal(s["counts"][2], [1, 0, 0, 1] + [0] * (len(outcomes.NAMES) - 4))
     with pytest.raises(ValueError, match="cell"):
-        sw.cell_summary(m, np.array([0, 0, 0, 0, 2, 3]), 3)
-    rows = sw.failures(m)
+        summary.cell_summary(m, np.array([0, 0, 0, 0, 2, 3]), 3)
+    rows = summary.failures(m)
     assert [r["index"] for r in rows] == [2, 3, 5]
     assert [r["outcome"] for r in rows] == ["timeout", "feature_lost", "degenerate"]
 
@@ -276,8 +281,8 @@ def test_tiny_sweep_statistics_hand_checked(scene):
     x = sampling.Axis("r_tilde_deg", 0.0, 180.0, 2)
     y = sampling.Axis("noise_px", 0.0, 0.0, 1)
     trials, p = sampling.grid(dist, scene, x, y, per_cell=N // 2, seed=0)  # N trials: shape reused
-    m = sw.sweep(KinematicPlant(), scene, trials, CFG, chunk_size=N, progress=False)
-    g = sw.grid_summary(m, p)
+    m = _sweep(KinematicPlant(), scene, trials, CFG, chunk_size=N, progress=False)
+    g = summary.grid_summary(m, p)
     np.testing.assert_array_equal(g["x"], [0.0, 180.0])
     np.testing.assert_array_equal(g["n"], [[N // 2, N // 2]])
     np.testing.assert_array_equal(g["convergence_rate"], [[1.0, 1.0]])
@@ -295,7 +300,7 @@ def test_plotting_writes_pngs(reference, batch, tmp_path):
     cell = (p["r_tilde_deg"] > 60).astype(int) * 2 + (p["focal_scale_x"] > 1.0).astype(int)
     params = dict(p, grid_ix=cell % 2, grid_iy=cell // 2, grid_x=np.where(cell % 2, 1.2, 0.9),
                   grid_y=np.where(cell // 2, 90.0, 30.0))
-    g = sw.grid_summary(reference, params)
+    g = summary.grid_summary(reference, params)
     path = plotting.heatmaps(g, "focal scale", "R̃ angle (deg)", str(tmp_path / "map.png"), title="t")
     assert os.path.getsize(path) > 1000
     path = plotting.margin_scatter({"oracle": reference}, str(tmp_path / "scatter.png"))
@@ -310,3 +315,17 @@ def test_grid_on_focal_scale_x_keeps_y_tied():
     a = np.asarray(trials.calibration.a_est)
     np.testing.assert_allclose(a[:, 1, 1] / a[:, 0, 0], 1.0, rtol=1e-6)
     np.testing.assert_allclose(params["focal_scale_y"], params["focal_scale_x"])
+
+
+def test_results_do_not_depend_on_chunk_size_vanishing(scene):
+    """The docs' promise: a trial's result is bitwise independent of chunk_size (every compiled
+    call runs one fixed block), here with the image-only estimator, noise and early exit."""
+    dist = sampling.TrialDistribution(focal_scale_x=(0.7, 1.4), r_tilde_deg=(0.0, 40.0), noise_px=(0.0, 0.3),
+                                      start_rot_deg=(2.0, 8.0), start_trans_mm=(5.0, 30.0))
+    trials, _ = sampling.sample(dist, scene, 13, seed=11)
+    cfg = loop.LoopConfig(estimator="vanishing", max_steps=40, early_exit=True)
+    runs = [_sweep(KinematicPlant(), scene, trials, cfg, chunk_size=c, progress=False) for c in (3, 5, 13)]
+    assert len(set(runs[0]["steps"].tolist())) > 1  # trials that stop at different steps
+    for other in runs[1:]:
+        for k in sw.METRICS:
+            np.testing.assert_array_equal(other[k], runs[0][k], err_msg=k)

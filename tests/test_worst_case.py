@@ -35,13 +35,13 @@ def test_calibration_of_zero_is_exact(setup):
 def test_objective_gradient_is_finite_and_nonzero(setup):
     scene, base, cfg = setup
     z = jnp.full(len(worst_case.PARAMS), 0.05, scene.camera.a.dtype)
-    g = jax.grad(lambda z: worst_case.objective(z, scene, KinematicPlant(), base, cfg)[0])(z)
+    g = jax.grad(lambda z: worst_case.objective(z, KinematicPlant(), scene, base, cfg)[0])(z)
     assert np.all(np.isfinite(g)) and np.abs(g).max() > 0
 
 
 def test_search_increases_the_error_and_stays_in_the_pd_set(setup):
     scene, base, cfg = setup
-    res = worst_case.search(scene, KinematicPlant(), base, cfg, n_starts=2, iterations=6, learning_rate=0.2)
+    res = worst_case.search(KinematicPlant(), scene, base, cfg, n_starts=2, iterations=6, learning_rate=0.2)
     hist = np.asarray(res.history)
     assert hist.shape == (6, 2)
     assert np.all(np.asarray(res.value) >= hist[0] - 1e-6)  # best iterate kept
@@ -58,4 +58,4 @@ def test_bad_bounds_and_arguments(setup):
     with pytest.raises(ValueError, match="Bounds.pp_px"):
         worst_case.Bounds(pp_px=-1.0)
     with pytest.raises(ValueError, match="n_starts"):
-        worst_case.search(scene, KinematicPlant(), base, cfg, n_starts=0)
+        worst_case.search(KinematicPlant(), scene, base, cfg, n_starts=0)

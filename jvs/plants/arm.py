@@ -37,6 +37,7 @@ import numpy as np
 from jvs import lie, outcomes
 from jvs.plants import dh as dhk
 
+
 def place_base(goal_tool: lie.Pose, q_nom=dhk.PUMA560_QN, dh: dhk.DHParams = dhk.PUMA560,
                tool: lie.Pose | None = None) -> lie.Pose:
     """Base placement at which the arm reaches ``goal_tool`` in its nominal configuration.

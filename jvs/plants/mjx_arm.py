@@ -22,6 +22,17 @@ from jvs.plants.arm import ArmBase, ArmState, arm_fields
 ASSET = "puma560.xml"
 
 
+def _mjx():
+    """``mujoco.mjx``, imported without its "Failed to import warp" lines (jvs uses the JAX
+    implementation; the Warp backend is not asked for)."""
+    import contextlib
+    import io
+
+    with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
+        from mujoco import mjx
+    return mjx
+
+
 def model_path() -> str:
     """Filesystem path of the Puma 560 MJCF shipped in :mod:`jvs.assets`."""
     return str(importlib.resources.files("jvs").joinpath("assets", ASSET))
@@ -117,8 +128,7 @@ class MJXArm(ArmBase):
 def _mjx_step(model, data):
     """``mjx.step`` under standard dtype promotion: MJX mixes bool and float arrays internally,
     which ``jax_numpy_dtype_promotion='strict'`` (the test suite's setting) would reject."""
-    from mujoco import mjx
-
+    mjx = _mjx()
     with jax.numpy_dtype_promotion("standard"):
         return mjx.step(model, data)
 
@@ -165,8 +175,8 @@ def make_mjx_arm(
       ValueError: naming a bad argument.
     """
     import mujoco
-    from mujoco import mjx
 
+    mjx = _mjx()
     if not (control_dt > 0 and timestep > 0):
         raise ValueError(f"control_dt and timestep must be > 0, got {control_dt!r}, {timestep!r}")
     substeps = int(round(control_dt / timestep))
