@@ -44,8 +44,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jvs import render
-from jvs.camera import Measurement
+from jvs import lie, render
+from jvs.camera import Camera, Measurement
 from jvs.targets import Target
 
 
@@ -107,6 +107,12 @@ class TrackResult:
     contrast: jax.Array
     width: jax.Array
     lines: jax.Array
+
+
+# Smallest blur width of the fit (px): the unit pixel box alone has σ = √(1/12) ≈ 0.29 on any
+# edge normal (jvs.render), so no pixel image has a sharper step; under noise a free width would
+# otherwise collapse towards a hard step whose position the samples no longer determine.
+_MIN_WIDTH = 0.29
 
 
 def _phi(x):
@@ -178,14 +184,13 @@ def _fit_step(profile: jax.Array, opts: TrackOptions):
         dp = jnp.where(jnp.all(jnp.isfinite(dp)), dp, jnp.zeros_like(dp))
         a, b = a + dp[0], b + dp[1]
         t0 = jnp.clip(t0 + jnp.clip(dp[2], -2.0, 2.0), -big_l, big_l)
-        w = jnp.clip(w + jnp.clip(dp[3], -0.5 * w, w), 0.2, float(big_l))
+        w = jnp.clip(w + jnp.clip(dp[3], -0.5 * w, w), _MIN_WIDTH, float(big_l))
         return (a, b, t0, w), None
 
     (a, b, t0, w), _ = jax.lax.scan(step, (a, b, t0, w), None, length=opts.iterations)
     ok = (
         (b >= opts.min_contrast)
         & (jnp.abs(t0) <= big_l - 1.5)
-        & (w > 0.25)
         & (w < 0.5 * big_l)
         & (g0 > 0.25 * opts.min_contrast)
         & jnp.isfinite(t0)
@@ -364,3 +369,35 @@ def track(
       :class:`jvs.camera.Measurement`: corners (N, 2), edge_samples (E, S, 2), valid ().
     """
     return track_details(image, prev, target, samples_per_edge, options).measurement
+
+
+def observe_image(
+    camera: Camera,
+    cam_pose: lie.Pose,
+    target: Target,
+    prev: Measurement,
+    key: jax.Array | None,
+    render_options: render.RenderOptions,
+    samples_per_edge: int,
+    options: TrackOptions = TrackOptions(),
+) -> Measurement:
+    """Image mode's counterpart of :func:`jvs.camera.observe`: render, then track.
+
+    Args:
+      camera: the true camera (A, image size).
+      cam_pose: pose of the camera in the world (target) frame.
+      target: the rectangle target.
+      prev: the prediction (goal image's features, or a tracker initialisation, for the first
+        frame; the last frame's measurement afterwards); only ``prev.corners`` is read.
+      key: PRNG key of this image's photometric noise (None: noise-free).
+      render_options: :class:`jvs.render.RenderOptions`.
+      samples_per_edge: S, located points per edge (static).
+      options: :class:`TrackOptions`.
+
+    Returns:
+      :class:`jvs.camera.Measurement` with corners (N, 2), edge_samples (E, S, 2), valid ().
+      Under ``jit``, a noise-free render fused with the tracker evaluates only the pixels the
+      profiles read (XLA fuses the closed-form image into the gather).
+    """
+    img = render.render_image(camera, cam_pose, target, render_options, key)
+    return track(img, prev, target, samples_per_edge, options)

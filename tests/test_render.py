@@ -226,6 +226,7 @@ def test_track_reference_image_returns_projections(setup, track_jit):
 
 
 WATCHED = np.array([0, 9, 22])  # corners whose gradients are checked
+OPTS = render.RenderOptions.create(1.0, dtype=jnp.float64)
 
 
 @pytest.fixture(scope="module")
@@ -235,9 +236,8 @@ def corner_fns(setup):
 
     def corners_of(xi, base, prev_corners):
         p = base.compose(lie.se3_exp(xi))
-        img = render.render(camera, p, target, psf_sigma_px=1.0)
         prev = cam.Measurement(prev_corners, jnp.zeros((24, S, 2), jnp.float64), jnp.array(True))
-        m = tracking.track(img, prev, target, S)
+        m = tracking.observe_image(camera, p, target, prev, None, OPTS, S)
         return m.corners[WATCHED].reshape(-1), m.valid
 
     value = jax.jit(lambda *a: corners_of(*a)[0])
