@@ -1,0 +1,568 @@
+"""Null vectors of small design matrices without squaring their condition number.
+
+The eight-point F (and the H∞ DLT) need the right singular vector of the smallest singular value
+of an N × 9 design matrix D. Taking it from the Gram DᵀD (``jvs.lie.smallest_eigvec_psd``)
+squares D's condition number: with ``κ₈ = σ₁/σ₈`` the computed null vector is off by about
+``ε κ₈²`` instead of the ``ε κ₈`` of a backward-stable SVD, which loses F entirely at small
+baselines and in float32 (issue 12). Here the null vector comes from D itself:
+
+1. a Householder QR of D, ``D = Q R`` (unrolled over the k columns; N static), which is
+   backward stable and leaves the k × k triangle R with D's singular values and right singular
+   vectors;
+2. a one-sided (Hestenes) Jacobi SVD of R: plane rotations ``R ← R G``, ``V ← V G`` that
+   orthogonalise the columns of R pairwise, in a round-robin (parallel) ordering, for a fixed
+   number of sweeps. At the end ``R V = U Σ``: the column norms are the singular values and V's
+   columns the right singular vectors. RᵀR is never formed: each rotation reads the three
+   numbers ``α = ‖r_p‖², β = ‖r_q‖², γ = r_p·r_q`` of the current columns only, and one-sided
+   Jacobi is backward stable on R (Demmel & Veselić 1992), so the null vector's error is
+   ``O(ε κ₈)``, like LAPACK's SVD.
+
+Everything is plain unrolled ``jnp`` arithmetic on a single example (no LAPACK / cuSOLVER call,
+no ``jnp.linalg``): batch with ``jax.vmap``. Products are written as multiply-and-sum so that a
+GPU's TF32 default matmul precision cannot touch them. Divisions and square roots at singular
+points are guarded with the double-``where`` trick, so zero or rank-deficient input gives a unit
+vector and finite reverse-mode gradients.
+
+The module also holds the normalised eight-point algorithm on top of it
+(:func:`fundamental_matrix_qr`, Hartley normalisation exactly as ``jvs.epipolar``) and a
+Levenberg–Marquardt refinement of F on the Sampson error (:func:`refine_fundamental_sampson`).
+Frames as in ``jvs.epipolar``: ``x_targetᵀ F x_current = 0`` (eq 5), ``F ∝ A⁻ᵀ J(T) R A⁻¹``.
+
+References: G. H. Golub, C. F. Van Loan, *Matrix Computations* §5.1 (Householder), §8.6.3
+(one-sided Jacobi); J. Demmel, K. Veselić, "Jacobi's method is more accurate than QR", SIAM J.
+Matrix Anal. Appl. 13 (1992); R. Hartley, A. Zisserman, *Multiple View Geometry* §11.4
+(Sampson), §A6 (LM).
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+from jax import lax
+
+# Sweeps of the one-sided Jacobi SVD. Cyclic Jacobi is slow until the columns are nearly
+# orthogonal and quadratic after; measured on R of random 12/24/50 × 9 matrices with random
+# singular vectors (κ₈ = 1e2 … 1e10, 50 each, against numpy's SVD): the null vector reaches the
+# rounding level after 6 round-robin sweeps in float32 and at κ ≤ 1e2 in float64, after 7 at
+# κ ≤ 1e4, and needs 8 at κ = 1e6 … 1e10 (7 sweeps: 5e-6 … 0.76 off there). Column pivoting in
+# the QR did not reduce this. 8 sweeps: the fewest that are right everywhere measured.
+JACOBI_SWEEPS = 8
+
+# Squarings of the inverse-iteration route: 2^5 = 32 inverse-iteration steps, convergence
+# (σ_k/σ_{k−1})^64 (as jvs.lie.smallest_eigvec_psd); with 3 the null vector was off by 8e-11 at
+# σ₉/σ₈ = 0.5 (f64) where 5 reached the rounding level (1e-14).
+INVERSE_SQUARINGS = 5
+
+# Levenberg–Marquardt iterations of the Sampson refinement: from the normalised eight-point
+# start the Sampson cost stops decreasing after 3–4 iterations at 0.1–1 px noise
+# (docs/f_conditioning.md); 6 leave margin for the rejected (damped) steps.
+SAMPSON_ITERATIONS = 6
+
+
+# --------------------------------------------------------------------------- guarded helpers
+
+
+def _safe_sqrt(x: jax.Array) -> jax.Array:
+    """``√x`` for ``x ≥ 0`` with value and gradient 0 (not ∞/NaN) at ``x = 0``."""
+    pos = x > 0
+    return jnp.where(pos, jnp.sqrt(jnp.where(pos, x, 1.0)), 0.0)
+
+
+def _safe_div(num: jax.Array, den: jax.Array) -> jax.Array:
+    """``num / den`` where ``den ≠ 0``, else 0; finite gradients either way."""
+    nz = den != 0
+    return jnp.where(nz, num / jnp.where(nz, den, 1.0), 0.0)
+
+
+def _norm(x: jax.Array, axis: int = -1) -> jax.Array:
+    """Euclidean norm along ``axis`` with a finite (zero) gradient at ``x = 0``."""
+    return _safe_sqrt(jnp.sum(x * x, axis=axis))
+
+
+def _unit(x: jax.Array) -> jax.Array:
+    """``x / ‖x‖`` (0 stays 0)."""
+    return _safe_div(x, _norm(x))
+
+
+def _mm(a: jax.Array, b: jax.Array) -> jax.Array:
+    """(m, n) @ (n, p) as multiply-and-sum (exact float32/64 on a GPU, no TF32)."""
+    return jnp.sum(a[:, :, None] * b[None, :, :], axis=1)
+
+
+def _canonical_sign(v: jax.Array) -> jax.Array:
+    """Flip ``v`` so that its largest-magnitude component is positive (a deterministic sign)."""
+    big = v[jnp.argmax(jnp.abs(v))]
+    return jnp.where(big < 0, -v, v)
+
+
+# --------------------------------------------------------------------------- Householder QR
+
+
+def householder_r(d: jax.Array) -> jax.Array:
+    """The triangular factor R of a Householder QR, ``D = Q R`` (Q is not formed).
+
+    For column j the reflector ``I − 2 v vᵀ/‖v‖²`` with ``v = x − α e_j``, ``x = D[j:, j]``,
+    ``α = −sign(x_j)‖x‖`` zeroes ``x`` below the diagonal (the sign avoids cancellation in
+    ``v_j = x_j + sign(x_j)‖x‖``, and ``‖v‖² = 2‖x‖(‖x‖ + |x_j|)``). A zero column is skipped
+    (the reflector becomes the identity), so rank-deficient and zero D are fine. The products are
+    multiply-and-sum (no TF32 on a GPU).
+
+    Args:
+      d: (N, k) matrix; N static. N < k is padded with zero rows (the extra singular values are 0).
+
+    Returns:
+      (k, k) upper-triangular R (entries below the diagonal set to 0) with ``RᵀR = DᵀD``: R has
+      D's singular values and right singular vectors.
+    """
+    n, k = d.shape
+    if n < k:
+        d = jnp.concatenate([d, jnp.zeros((k - n, k), d.dtype)], axis=0)
+        n = k
+    rows = jnp.arange(n)
+    a = d
+    for j in range(min(k, n - 1)):
+        x = jnp.where(rows >= j, a[:, j], 0.0)
+        norm_x = _norm(x)
+        x_j = a[j, j]
+        sign = jnp.where(x_j >= 0, 1.0, -1.0).astype(d.dtype)
+        v = x.at[j].add(sign * norm_x)
+        v_sq = 2.0 * norm_x * (norm_x + jnp.abs(x_j))
+        beta = _safe_div(jnp.asarray(2.0, d.dtype), v_sq)
+        a = a - beta * v[:, None] * jnp.sum(v[:, None] * a, axis=0)[None, :]
+    return jnp.triu(a[:k])
+
+
+# --------------------------------------------------------------------------- one-sided Jacobi
+
+
+def _round_robin(m: int) -> list[tuple[tuple[int, ...], tuple[int, ...]]]:
+    """Round-robin ("circle") ordering of the pairs of ``m`` (even) indices: m − 1 rounds of
+    m/2 disjoint pairs, every pair exactly once per sweep. Returns per round (ps, qs), p < q."""
+    players = list(range(m))
+    rounds = []
+    for _ in range(m - 1):
+        pairs = [tuple(sorted((players[i], players[m - 1 - i]))) for i in range(m // 2)]
+        rounds.append((tuple(p for p, _ in pairs), tuple(q for _, q in pairs)))
+        players = [players[0], players[-1], *players[1:-1]]
+    return rounds
+
+
+def _jacobi_rotation(alpha: jax.Array, beta: jax.Array, gamma: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """Cosine and sine of the plane rotation that makes two columns orthogonal.
+
+    With ``α = ‖a_p‖², β = ‖a_q‖², γ = a_p·a_q``, the columns ``c a_p − s a_q`` and
+    ``s a_p + c a_q`` are orthogonal iff ``t = s/c`` solves ``γ t² + (β − α) t − γ = 0``; the
+    root of smaller magnitude (|t| ≤ 1, Rutishauser) is ``t = 2γ / (d + sgn(d)√(d² + 4γ²))``,
+    ``d = β − α``, ``sgn(0) = 1``. Both d and 2γ are first divided by ``m = max(|d|, 2|γ|)`` so
+    that the squares can neither overflow nor underflow in float32 and the denominator is ≥ 1 in
+    magnitude; ``m = 0`` (two zero or two equal orthogonal columns) gives the identity.
+    """
+    d = beta - alpha
+    g2 = 2.0 * gamma
+    m = jnp.maximum(jnp.abs(d), jnp.abs(g2))
+    ok = m > 0
+    m_safe = jnp.where(ok, m, 1.0)
+    dn, gn = d / m_safe, g2 / m_safe
+    sgn = jnp.where(dn >= 0, 1.0, -1.0).astype(d.dtype)
+    t = gn / (dn + sgn * jnp.sqrt(dn * dn + gn * gn + jnp.where(ok, 0.0, 1.0)))
+    t = jnp.where(ok, t, 0.0)
+    c = 1.0 / jnp.sqrt(1.0 + t * t)
+    return c, c * t
+
+
+def jacobi_svd(a: jax.Array, sweeps: int = JACOBI_SWEEPS) -> tuple[jax.Array, jax.Array]:
+    """One-sided (Hestenes) Jacobi SVD of a small square matrix: ``a V = U Σ``.
+
+    Round-robin ordering: each sweep is k − 1 rounds (k padded to even with a zero column, which
+    no rotation touches) of k/2 disjoint rotations applied at once; ``sweeps`` sweeps run inside
+    a ``lax.fori_loop`` (fixed trip count: jittable and reverse-differentiable).
+
+    Args:
+      a: (n, k) matrix (typically the k × k triangle of :func:`householder_r`).
+      sweeps: number of sweeps (see ``JACOBI_SWEEPS`` for why 8).
+
+    Returns:
+      ``(sigma, v)``: (k,) singular values in descending order and (k, k) the right singular
+      vectors as the columns of ``v`` (orthogonal; signs arbitrary).
+    """
+    n, k = a.shape
+    m = k + (k % 2)
+    cols = a.T  # (k, n): row i is column i of a
+    vt = jnp.eye(k, dtype=a.dtype)  # row i is column i of V
+    if m > k:
+        cols = jnp.concatenate([cols, jnp.zeros((1, n), a.dtype)], axis=0)
+        vt = jnp.concatenate([vt, jnp.zeros((1, k), a.dtype)], axis=0)
+    rounds = _round_robin(m)
+
+    def sweep(_, state):
+        cols, vt = state
+        for ps, qs in rounds:
+            ps_a, qs_a = jnp.asarray(ps), jnp.asarray(qs)
+            ap, aq = cols[ps_a], cols[qs_a]
+            c, s = _jacobi_rotation(jnp.sum(ap * ap, 1), jnp.sum(aq * aq, 1), jnp.sum(ap * aq, 1))
+            c, s = c[:, None], s[:, None]
+            vp, vq = vt[ps_a], vt[qs_a]
+            # The pairs of a round are a perfect matching: write both halves back by one gather.
+            order = jnp.asarray(_inverse_permutation(ps + qs))
+            cols = jnp.concatenate([c * ap - s * aq, s * ap + c * aq], axis=0)[order]
+            vt = jnp.concatenate([c * vp - s * vq, s * vp + c * vq], axis=0)[order]
+        return cols, vt
+
+    cols, vt = lax.fori_loop(0, sweeps, sweep, (cols, vt))
+    sigma = _norm(cols[:k], axis=1)
+    order = jnp.argsort(-sigma)
+    return sigma[order], vt[:k][order].T
+
+
+def _inverse_permutation(perm: tuple[int, ...]) -> list[int]:
+    inv = [0] * len(perm)
+    for i, p in enumerate(perm):
+        inv[p] = i
+    return inv
+
+
+def smallest_right_singular_vector(
+    d: jax.Array,
+    method: str = "inverse",
+    squarings: int = INVERSE_SQUARINGS,
+    sweeps: int = JACOBI_SWEEPS,
+) -> jax.Array:
+    """Unit right singular vector of the smallest singular value of D: ``argmin_{‖x‖=1} ‖D x‖``.
+
+    D is scaled by ``1/‖D‖_F`` (the singular vectors do not change; float32 squares stay in
+    range), reduced to its k × k triangle by a Householder QR (:func:`householder_r`), and then
+
+    * ``method="inverse"`` (default): inverse iteration through R's own inverse
+      (:func:`_inverse_iteration_r`, ``squarings`` squarings);
+    * ``method="jacobi"``: the one-sided Jacobi SVD of R (:func:`jacobi_svd`, ``sweeps`` sweeps).
+
+    Neither forms DᵀD: both have the error ``O(ε σ₁/σ_{k−1})`` of LAPACK's SVD, not the
+    ``O(ε (σ₁/σ_{k−1})²)`` of a Gram eigenvector (docs/f_conditioning.md); "inverse" costs about
+    the Gram route's time, "jacobi" about 5× that on a CPU.
+
+    Differentiable (reverse mode through reflectors, back substitution and squarings/rotations);
+    the derivative of a singular vector is finite where ``σ_k`` is simple, as it must be.
+
+    Args:
+      d: (N, k) matrix, N static (8–50 rows in the eight-point and H∞ DLT uses; N < k is
+        padded with zero rows).
+      method: "inverse" or "jacobi" (static).
+      squarings: squarings of the inverse route (``2^squarings`` inverse-iteration steps).
+      sweeps: sweeps of the Jacobi route.
+
+    Returns:
+      (k,) unit vector, sign fixed so that its largest-magnitude entry is positive. Zero or
+      rank-deficient D gives a unit vector (for D = 0: the first basis vector).
+    """
+    scale = _norm(d.reshape(-1))
+    d = _safe_div(d, scale)
+    r = householder_r(d)
+    if method == "jacobi":
+        v = jacobi_svd(r, sweeps)[1][:, -1]
+    elif method == "inverse":
+        v = _inverse_iteration_r(r, squarings)
+    else:
+        raise ValueError(f"method must be 'inverse' or 'jacobi', got {method!r}")
+    return _canonical_sign(v)
+
+
+def _triangular_inverse(r: jax.Array) -> jax.Array:
+    """Inverse of an upper-triangular (k, k) R by unrolled back substitution (all columns at
+    once). Pivots below ``ε‖R‖_F`` in magnitude are replaced by ``±ε‖R‖_F`` (a perturbation of
+    R at the rounding level: it keeps a singular R invertible without moving its null vector)."""
+    k = r.shape[0]
+    eps = jnp.finfo(r.dtype).eps
+    norm = _norm(r.reshape(-1))
+    tiny = eps * jnp.where(norm > 0, norm, 1.0)
+    diag = jnp.diagonal(r)
+    diag = jnp.where(jnp.abs(diag) >= tiny, diag, jnp.where(diag >= 0, tiny, -tiny))
+    eye = jnp.eye(k, dtype=r.dtype)
+    rows = [None] * k
+    for i in reversed(range(k)):
+        acc = eye[i]
+        for l in range(i + 1, k):
+            acc = acc - r[i, l] * rows[l]
+        rows[i] = acc / diag[i]
+    return jnp.stack(rows)
+
+
+def _inverse_iteration_r(r: jax.Array, squarings: int) -> jax.Array:
+    """Smallest right singular vector of R by inverse iteration through R's own inverse.
+
+    ``X = R⁻¹`` (back substitution), ``B = X Xᵀ = (RᵀR)⁻¹`` built from X, then ``B ← B²/tr B²``
+    ``squarings`` times (``2^squarings`` inverse-iteration steps, convergence
+    ``(σ_k/σ_{k−1})^(2^(squarings+1))``), B's largest column, and one more step
+    ``x ← R⁻¹R⁻ᵀx`` by triangular solves. Unlike the Gram route, RᵀR is never formed: each
+    column of the computed X has a direction error of ``O(ε σ₁/σ_{k−1})`` away from the wanted
+    vector (the classical inverse-iteration argument: the solve's error is amplified along the
+    wanted direction), so κ is not squared.
+    """
+    x = _triangular_inverse(r)
+    x = _safe_div(x, _norm(x.reshape(-1)))
+    b = _mm(x, x.T)
+    for _ in range(squarings):
+        b = _safe_div(b, jnp.trace(b))
+        b = _mm(b, b)
+    col = b[:, jnp.argmax(jnp.sum(b * b, axis=0))]
+    v = _unit(jnp.sum(b * col[None, :], axis=1))
+    v = _unit(jnp.sum(x * jnp.sum(x * v[:, None], axis=0)[None, :], axis=1))
+    return v
+
+
+def singular_values(d: jax.Array, sweeps: int = JACOBI_SWEEPS) -> jax.Array:
+    """(k,) singular values of an (N, k) D in descending order (QR + one-sided Jacobi)."""
+    return jacobi_svd(householder_r(d), sweeps)[0]
+
+
+# --------------------------------------------------------------------------- eight-point F
+
+
+def _homogeneous(pixels: jax.Array) -> jax.Array:
+    return jnp.concatenate([pixels, jnp.ones_like(pixels[:, :1])], axis=1)
+
+
+def _hartley(pixels: jax.Array, weights: jax.Array) -> jax.Array:
+    """Hartley's normalising similarity: centroid to 0, mean distance √2. (3, 3).
+
+    Copied from ``jvs.epipolar._hartley`` (same maths, same guards) so the normalisation is
+    identical; to be de-duplicated on integration.
+    """
+    w = weights / jnp.sum(weights)
+    centroid = jnp.sum(w[:, None] * pixels, axis=0)
+    mean_dist = jnp.sum(w * _norm(pixels - centroid))
+    s = jnp.sqrt(2.0) / jnp.maximum(mean_dist, 1e-12)
+    return jnp.array(
+        [[s, 0.0, -s * centroid[0]], [0.0, s, -s * centroid[1]], [0.0, 0.0, 1.0]],
+        dtype=pixels.dtype,
+    )
+
+
+def _hartley_inverse(t: jax.Array) -> jax.Array:
+    """Inverse of a Hartley similarity ``[[s, 0, −s cx], [0, s, −s cy], [0, 0, 1]]``."""
+    s = t[0, 0]
+    return jnp.array([[1.0 / s, 0.0, -t[0, 2] / s], [0.0, 1.0 / s, -t[1, 2] / s], [0.0, 0.0, 1.0]], dtype=t.dtype)
+
+
+def _check_pairs(x_target: jax.Array, x_current: jax.Array) -> None:
+    if x_target.ndim != 2 or x_target.shape[1] != 2 or x_target.shape != x_current.shape:
+        raise ValueError(
+            f"x_target and x_current must both be (N, 2) pixel arrays, got {x_target.shape} and {x_current.shape}"
+        )
+    if x_target.shape[0] < 8:
+        raise ValueError(f"the eight-point algorithm needs at least 8 correspondences, got {x_target.shape[0]}")
+
+
+def _rank2(f: jax.Array) -> jax.Array:
+    """Nearest rank-2 matrix (Frobenius) of a (3, 3) F: ``F (I − v vᵀ)``, v the smallest right
+    singular vector of F (from :func:`smallest_right_singular_vector`, no SVD call)."""
+    v = smallest_right_singular_vector(f)
+    return f - jnp.sum(f * v[None, :], axis=1)[:, None] * v[None, :]
+
+
+def _frobenius_unit(f: jax.Array) -> jax.Array:
+    return _safe_div(f, _norm(f.reshape(-1)))
+
+
+def fundamental_matrix_qr(
+    x_target: jax.Array,
+    x_current: jax.Array,
+    weights: jax.Array | None = None,
+    refine: int = 0,
+) -> jax.Array:
+    """Normalised eight-point F with the null vector from the design matrix itself.
+
+    As ``jvs.epipolar.fundamental_matrix`` (Hartley 1997): both point sets are normalised by
+    :func:`_hartley`; each correspondence gives the design row ``outer(x̂1, x̂2).ravel()`` (times
+    its weight) so that ``D f = 0`` for ``x̂1ᵀ F̂ x̂2 = 0``; ``f`` is
+    :func:`smallest_right_singular_vector` of D (not the Gram's eigenvector); rank 2 is enforced
+    as ``F̂ (I − v vᵀ)`` with v F̂'s smallest right singular vector; then ``F = T1ᵀ F̂ T2``.
+    With ``refine > 0`` that many Levenberg–Marquardt steps on the Sampson error follow
+    (:func:`refine_fundamental_sampson`, done in the normalised frame).
+
+    Args:
+      x_target: (N, 2) pixels in the target (goal) image, N ≥ 8.
+      x_current: (N, 2) the same features in the current image.
+      weights: optional (N,) non-negative weights (0 drops a point).
+      refine: number of Sampson LM iterations (static; 0 = plain eight-point).
+
+    Returns:
+      (3, 3) ``F`` with ``x_targetᵀ F x_current = 0`` (eq 5), rank 2, unit Frobenius norm.
+    """
+    _check_pairs(x_target, x_current)
+    if weights is None:
+        weights = jnp.ones(x_target.shape[0], x_target.dtype)
+    t1 = _hartley(x_target, weights)
+    t2 = _hartley(x_current, weights)
+    m1 = _mm(_homogeneous(x_target), t1.T)
+    m2 = _mm(_homogeneous(x_current), t2.T)
+    design = (m1[:, :, None] * m2[:, None, :]).reshape(-1, 9) * weights[:, None]
+    f_hat = _rank2(smallest_right_singular_vector(design).reshape(3, 3))
+    if refine > 0:
+        f_hat = _sampson_lm(f_hat, m1, m2, weights, t1[0, 0], t2[0, 0], refine)
+    return _frobenius_unit(_mm(_mm(t1.T, f_hat), t2))
+
+
+# --------------------------------------------------------------------------- Sampson refinement
+
+
+def _sampson_residuals(f: jax.Array, m1: jax.Array, m2: jax.Array, s1, s2) -> jax.Array:
+    """Signed Sampson distances in pixels of normalised points under a normalised F̂.
+
+    ``e = x̂1ᵀ F̂ x̂2`` equals ``x1ᵀ F x2`` for ``F = T1ᵀ F̂ T2``, and the pixel gradient of e is
+    ``(s1 (F̂ x̂2)₁,₂, s2 (F̂ᵀ x̂1)₁,₂)`` (T's linear part is ``s I``), so the pixel Sampson
+    distance ``e / ‖∇e‖`` needs only the two scales. (N,).
+    """
+    fx2 = _mm(m2, f.T)  # (N, 3): F̂ x̂2
+    ftx1 = _mm(m1, f)  # (N, 3): F̂ᵀ x̂1
+    e = jnp.sum(m1 * fx2, axis=1)
+    grad_sq = s1 * s1 * (fx2[:, 0] ** 2 + fx2[:, 1] ** 2) + s2 * s2 * (ftx1[:, 0] ** 2 + ftx1[:, 1] ** 2)
+    return _safe_div(e, _safe_sqrt(grad_sq))
+
+
+def _cayley(w: jax.Array) -> jax.Array:
+    """Rotation ``(I − W/2)⁻¹(I + W/2) = I + (W + W²/2)/(1 + ‖w‖²/4)``, W = J(w); smooth
+    everywhere, ``I + J(w) + O(‖w‖²)`` near 0 (the LM retraction on SO(3))."""
+    zero = jnp.zeros_like(w[0])
+    wm = jnp.stack(
+        [
+            jnp.stack([zero, -w[2], w[1]]),
+            jnp.stack([w[2], zero, -w[0]]),
+            jnp.stack([-w[1], w[0], zero]),
+        ]
+    )
+    return jnp.eye(3, dtype=w.dtype) + (wm + 0.5 * _mm(wm, wm)) / (1.0 + 0.25 * jnp.sum(w * w))
+
+
+def _cholesky_solve(a: jax.Array, b: jax.Array) -> jax.Array:
+    """Solve ``a x = b`` for a small SPD ``a`` by an unrolled Cholesky factorisation."""
+    n = a.shape[0]
+    cols = []
+    for j in range(n):
+        v = a[:, j]
+        for col in cols:
+            v = v - col * col[j]
+        piv = _safe_sqrt(jnp.maximum(v[j], 0.0))
+        col = jnp.where(jnp.arange(n) >= j, _safe_div(v, piv), 0.0)
+        cols.append(col)
+    l_mat = jnp.stack(cols, axis=1)
+    y = []
+    for i in range(n):
+        acc = b[i] - sum((l_mat[i, j] * y[j] for j in range(i)), jnp.zeros_like(b[i]))
+        y.append(_safe_div(acc, l_mat[i, i]))
+    x = [None] * n
+    for i in reversed(range(n)):
+        acc = y[i] - sum((l_mat[j, i] * x[j] for j in range(i + 1, n)), jnp.zeros_like(b[i]))
+        x[i] = _safe_div(acc, l_mat[i, i])
+    return jnp.stack(x)
+
+
+def _rank2_factors(f: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array]:
+    """``F ∝ U diag(1, s, 0) Vᵀ`` (U, V orthogonal) from the 3 × 3 Jacobi SVD of F.
+
+    The two largest singular values are kept (``s = σ₂/σ₁``); ``u₃ = u₁ × u₂`` so U is
+    orthogonal even though the third column of ``F V`` is (near) zero.
+    """
+    sigma, v = jacobi_svd(f)
+    b = _mm(f, v)
+    u1 = _unit(b[:, 0])
+    u2 = _unit(b[:, 1])
+    u = jnp.stack([u1, u2, jnp.cross(u1, u2)], axis=1)
+    return u, _safe_div(sigma[1], sigma[0]), v
+
+
+def _sampson_lm(f_hat, m1, m2, weights, s1, s2, iterations: int) -> jax.Array:
+    """LM on the weighted Sampson cost ``Σ wᵢ rᵢ²`` over rank-2 ``F̂ = U diag(1, s, 0) Vᵀ``.
+
+    Seven parameters per step (the dimension of the F manifold): ``U ← U cay(ω_u)``,
+    ``V ← V cay(ω_v)``, ``s ← s + δs``. The Jacobian of the N residuals is taken by forward mode
+    at δ = 0; the damped normal equations ``(JᵀWJ + λ (diag JᵀWJ + 10⁻⁹ tr/7)) δ = −JᵀW r`` are
+    solved by Cholesky; a step is taken only if it lowers the cost (λ ÷ 10), else λ × 10.
+    Fixed ``iterations`` in a ``lax.fori_loop``; F̂ stays exactly rank 2.
+    """
+    u0, sv0, v0 = _rank2_factors(f_hat)
+    dtype = f_hat.dtype
+
+    def compose(u, sv, v, delta):
+        u = _mm(u, _cayley(delta[0:3]))
+        v = _mm(v, _cayley(delta[3:6]))
+        sv = sv + delta[6]
+        return u, sv, v
+
+    def f_of(u, sv, v):
+        return _mm(u * jnp.stack([jnp.ones_like(sv), sv, jnp.zeros_like(sv)])[None, :], v.T)
+
+    def residuals(u, sv, v, delta):
+        return _sampson_residuals(f_of(*compose(u, sv, v, delta)), m1, m2, s1, s2)
+
+    def cost(r):
+        return jnp.sum(weights * r * r)
+
+    def step(_, state):
+        u, sv, v, lam, c = state
+        zero = jnp.zeros(7, dtype)
+        r = residuals(u, sv, v, zero)
+        jac = jax.jacfwd(lambda dl: residuals(u, sv, v, dl))(zero)  # (N, 7)
+        wj = weights[:, None] * jac
+        h = jnp.sum(jac[:, :, None] * wj[:, None, :], axis=0)
+        g = jnp.sum(wj * r[:, None], axis=0)
+        damp = lam * (jnp.diag(h) + 1e-9 * jnp.trace(h) / 7.0)
+        delta = -_cholesky_solve(h + jnp.diag(damp), g)
+        u_n, sv_n, v_n = compose(u, sv, v, delta)
+        c_n = cost(_sampson_residuals(f_of(u_n, sv_n, v_n), m1, m2, s1, s2))
+        accept = c_n < c
+        u = jnp.where(accept, u_n, u)
+        v = jnp.where(accept, v_n, v)
+        sv = jnp.where(accept, sv_n, sv)
+        lam = jnp.where(accept, 0.1 * lam, 10.0 * lam)
+        c = jnp.where(accept, c_n, c)
+        return u, sv, v, lam, c
+
+    c0 = cost(_sampson_residuals(f_of(u0, sv0, v0), m1, m2, s1, s2))
+    state = (u0, sv0, v0, jnp.asarray(1e-3, dtype), c0)
+    u, sv, v, _, _ = lax.fori_loop(0, iterations, step, state)
+    return f_of(u, sv, v)
+
+
+def sampson_errors(f: jax.Array, x_target: jax.Array, x_current: jax.Array) -> jax.Array:
+    """(N,) signed Sampson distances (pixels) of correspondences under a pixel F (eq 5 order)."""
+    one = jnp.ones((), f.dtype)
+    return _sampson_residuals(f, _homogeneous(x_target), _homogeneous(x_current), one, one)
+
+
+def refine_fundamental_sampson(
+    f: jax.Array,
+    x_target: jax.Array,
+    x_current: jax.Array,
+    weights: jax.Array | None = None,
+    iterations: int = SAMPSON_ITERATIONS,
+) -> jax.Array:
+    """Levenberg–Marquardt refinement of F on the Sampson error (Hartley & Zisserman §11.4.3).
+
+    Minimises ``Σ wᵢ (x1ᵢᵀ F x2ᵢ)² / (‖(F x2ᵢ)₁,₂‖² + ‖(Fᵀ x1ᵢ)₁,₂‖²)`` (pixel Sampson
+    distances, first order in the reprojection error) over rank-2 F, parametrised as
+    ``F̂ = U diag(1, s, 0) Vᵀ`` in the Hartley-normalised frame (well-scaled parameters, the
+    cost still in pixels); each step updates U, V by Cayley rotations and s additively (7
+    parameters, no gauge freedom for s ≠ 1), so F stays exactly rank 2. Steps that raise the
+    cost are rejected, so the cost never increases and an exact F (zero cost) stays exact.
+
+    Args:
+      f: (3, 3) initial F (e.g. :func:`fundamental_matrix_qr`); it is projected on rank 2.
+      x_target: (N, 2) pixels in the target image.
+      x_current: (N, 2) the same features in the current image.
+      weights: optional (N,) non-negative weights.
+      iterations: LM iterations (static; default ``SAMPSON_ITERATIONS``).
+
+    Returns:
+      (3, 3) refined F, ``x_targetᵀ F x_current ≈ 0`` (eq 5), rank 2, unit Frobenius norm.
+    """
+    _check_pairs(x_target, x_current)
+    if weights is None:
+        weights = jnp.ones(x_target.shape[0], x_target.dtype)
+    t1 = _hartley(x_target, weights)
+    t2 = _hartley(x_current, weights)
+    m1 = _mm(_homogeneous(x_target), t1.T)
+    m2 = _mm(_homogeneous(x_current), t2.T)
+    # F = T1ᵀ F̂ T2  ⇒  F̂ = T1⁻ᵀ F T2⁻¹.
+    f_hat = _frobenius_unit(_mm(_mm(_hartley_inverse(t1).T, f), _hartley_inverse(t2)))
+    f_hat = _sampson_lm(f_hat, m1, m2, weights, t1[0, 0], t2[0, 0], iterations)
+    return _frobenius_unit(_mm(_mm(t1.T, f_hat), t2))
