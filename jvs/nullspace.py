@@ -48,10 +48,12 @@ from jax import lax
 # the QR did not reduce this. 8 sweeps: the fewest that are right everywhere measured.
 JACOBI_SWEEPS = 8
 
-# Squarings of the inverse-iteration route: 2^5 = 32 inverse-iteration steps, convergence
-# (σ_k/σ_{k−1})^64 (as jvs.lie.smallest_eigvec_psd); with 3 the null vector was off by 8e-11 at
-# σ₉/σ₈ = 0.5 (f64) where 5 reached the rounding level (1e-14).
-INVERSE_SQUARINGS = 5
+# Squarings of the inverse-iteration route: 2^k inverse-iteration steps, so the error left by
+# the iteration is (σ_k/σ_{k−1})^(2^(k+1)). jvs.lie.smallest_eigvec_psd uses k = 5 (64th
+# power); that left 6e-5 on Gaussian 50 × 9 matrices (σ₉/σ₈ ≈ 0.93) and noisy small-baseline
+# eight-point designs have σ₉/σ₈ that close to 1 too. k = 8 (512th power: 0.93⁵¹² ≈ 1e-16,
+# 0.97⁵¹² ≈ 2e-7) costs three 9 × 9 products more. The Jacobi route needs no gap.
+INVERSE_SQUARINGS = 8
 
 # Levenberg–Marquardt iterations of the Sampson refinement: from the normalised eight-point
 # start the Sampson cost stops decreasing after 3–4 iterations at 0.1–1 px noise

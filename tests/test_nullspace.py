@@ -1,0 +1,279 @@
+"""jvs.nullspace against numpy's SVD, the true F, OpenCV, and at its singular points.
+
+Ground truth is independent of the library: poses are drawn here, pixels projected in numpy with
+the default camera (f = 500 px, 640 × 480) looking at the 24 corners of ``paper_target`` from
+0.5 m, and ``F ∝ A⁻ᵀ J(T) R A⁻¹`` for ``P1 = R P2 + T``.
+
+Tolerances (named below; observed values in brackets, on the 2-core CPU machine):
+
+* null vector vs LAPACK (numpy) on 24 × 9 matrices with random singular vectors and
+  κ₈ = σ₁/σ₈ ∈ {1e2, 1e4, 1e6}: float64 ``NULL_TOL_F64 = 1e-10`` [≤ 3.3e-11 at κ₈ = 1e6];
+  float32 ``NULL_TOL_F32_PER_KAPPA · κ₈`` with 20 ε₃₂ per unit of κ₈ [observed ≤ 3 ε₃₂ κ₈]: the
+  error of any backward-stable method is ``O(ε κ₈)``; the Gram route is ``O(ε κ₈²)``.
+* F, float32, baselines 1–5 mm: ``F_TOL_F32 = 5e-3`` on the sign-free distance of unit F's [max
+  ≈ 1e-3; the current Gram route: median ≈ 0.05, max ≈ 1].
+* F, float64, noise-free, 1–100 mm: ``EXACT_TOL_F64 = 1e-9`` [≈ 1e-14].
+"""
+
+from __future__ import annotations
+
+import cv2
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from jax.test_util import check_grads
+from scipy.spatial.transform import Rotation
+
+from jvs import epipolar as ep
+from jvs import lie, targets
+from jvs import nullspace as ns
+
+JAX_STRICT_PROMOTION = True  # conftest: strict dtype promotion for this module
+
+NULL_TOL_F64 = 1e-10
+NULL_TOL_F32_PER_KAPPA = 20 * float(np.finfo(np.float32).eps)
+F_TOL_F32 = 5e-3
+EXACT_TOL_F64 = 1e-9
+
+A_TRUE = np.array([[500.0, 0.0, 320.0], [0.0, 500.0, 240.0], [0.0, 0.0, 1.0]])
+
+
+def _skew(w):
+    return np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
+
+
+def _sign_free(x, y):
+    """Sign-free distance of unit-normalised arrays (last two axes or last axis flattened)."""
+    x = np.asarray(x, np.float64).reshape(len(x), -1)
+    y = np.asarray(y, np.float64).reshape(len(y), -1)
+    x = x / np.linalg.norm(x, axis=1, keepdims=True)
+    y = y / np.linalg.norm(y, axis=1, keepdims=True)
+    return np.minimum(np.linalg.norm(x - y, axis=1), np.linalg.norm(x + y, axis=1))
+
+
+def _ill_conditioned(rng, n_mat, n_rows, kappa, gap):
+    """(n_mat, n_rows, 9) matrices with random singular vectors, σ₁..σ₈ log-spaced 1 → 1/κ₈,
+    σ₉ = gap · σ₈."""
+    out = []
+    for _ in range(n_mat):
+        u = np.linalg.qr(rng.normal(size=(n_rows, 9)))[0]
+        v = np.linalg.qr(rng.normal(size=(9, 9)))[0]
+        s = np.logspace(0, -np.log10(kappa), 8)
+        out.append((u * np.r_[s, s[-1] * gap]) @ v.T)
+    return np.array(out)
+
+
+@pytest.fixture(scope="module")
+def null_fns():
+    return {
+        "inverse": jax.jit(jax.vmap(ns.smallest_right_singular_vector)),
+        "jacobi": jax.jit(jax.vmap(lambda d: ns.smallest_right_singular_vector(d, method="jacobi"))),
+    }
+
+
+# --------------------------------------------------------------------------- null vector
+
+
+@pytest.mark.parametrize("method", ["inverse", "jacobi"])
+@pytest.mark.parametrize("dtype", [np.float64, np.float32])
+def test_null_vector_against_numpy_svd(null_fns, method, dtype):
+    rng = np.random.default_rng(3)
+    gram = jax.jit(jax.vmap(lambda d: lie.smallest_eigvec_psd(lie.gram(d))))
+    for kappa in (1e2, 1e4, 1e6):
+        d = _ill_conditioned(rng, 16, 24, kappa, gap=0.3)
+        # The reference solves the same (rounded) matrix: LAPACK in float64.
+        ref = np.linalg.svd(d.astype(dtype).astype(np.float64))[2][:, -1]
+        v = np.asarray(null_fns[method](jnp.asarray(d, dtype)))
+        assert v.dtype == dtype
+        np.testing.assert_allclose(np.linalg.norm(v.astype(np.float64), axis=1), 1.0, atol=1e-6)
+        err = _sign_free(v, ref).max()
+        tol = NULL_TOL_F64 if dtype == np.float64 else NULL_TOL_F32_PER_KAPPA * kappa
+        if dtype == np.float32 and kappa > 1e5:
+            continue  # κ₈ ε₃₂ > 0.1: the null vector is not determined in float32
+        assert err < tol, (kappa, err)
+        if kappa == 1e4:
+            # The Gram route squares κ: documents why this module exists.
+            g_err = _sign_free(np.asarray(gram(jnp.asarray(d, dtype))), ref).max()
+            assert g_err > 30 * err, (g_err, err)
+
+
+def test_null_vector_shapes_and_exact_null_space(null_fns):
+    rng = np.random.default_rng(4)
+    # N = 8 rows (the minimal eight-point): the null vector is exact.
+    d8 = rng.normal(size=(5, 8, 9))
+    v = np.asarray(jax.vmap(ns.smallest_right_singular_vector)(jnp.asarray(d8)))
+    assert np.abs(np.einsum("bij,bj->bi", d8, v)).max() < 1e-12
+    # N = 50 rows, and the 3K × 9 shape of the H∞ DLT (K = 6).
+    for n in (50, 18):
+        d = rng.normal(size=(4, n, 9))
+        ref = np.linalg.svd(d)[2][:, -1]
+        assert _sign_free(jax.vmap(ns.smallest_right_singular_vector)(jnp.asarray(d)), ref).max() < NULL_TOL_F64
+    # Fewer rows than columns: a unit vector of the null space.
+    d5 = rng.normal(size=(5, 9))
+    v5 = np.asarray(ns.smallest_right_singular_vector(jnp.asarray(d5)))
+    assert np.linalg.norm(v5) == pytest.approx(1.0) and np.abs(d5 @ v5).max() < 1e-12
+    # Singular values of the Jacobi SVD against numpy.
+    d = rng.normal(size=(24, 9))
+    np.testing.assert_allclose(ns.singular_values(jnp.asarray(d)), np.linalg.svd(d)[1], rtol=1e-12)
+
+
+@pytest.mark.parametrize("method", ["inverse", "jacobi"])
+@pytest.mark.parametrize("dtype", [np.float64, np.float32])
+def test_null_vector_zero_and_rank_deficient_input(method, dtype):
+    f = jax.jit(lambda d: ns.smallest_right_singular_vector(d, method=method))
+    zero = jnp.zeros((24, 9), dtype)
+    v = np.asarray(f(zero))
+    assert np.all(np.isfinite(v)) and np.linalg.norm(v) == pytest.approx(1.0, abs=1e-6)
+    rng = np.random.default_rng(5)
+    d = rng.normal(size=(24, 4)) @ rng.normal(size=(4, 9))  # rank 4
+    v = np.asarray(f(jnp.asarray(d, dtype)), np.float64)
+    assert np.linalg.norm(v) == pytest.approx(1.0, abs=1e-6)
+    assert np.linalg.norm(d @ v) < (1e-12 if dtype == np.float64 else 1e-4) * np.linalg.norm(d)
+    c = jnp.asarray(rng.normal(size=9), dtype)
+    for x in (zero, jnp.asarray(d, dtype)):
+        g = jax.grad(lambda x: jnp.sum(c * f(x)))(x)
+        assert np.all(np.isfinite(np.asarray(g)))
+
+
+@pytest.mark.parametrize("method", ["inverse", "jacobi"])
+def test_null_vector_gradient_matches_finite_differences(method):
+    rng = np.random.default_rng(6)
+    d = jnp.asarray(_ill_conditioned(rng, 1, 12, 10.0, gap=0.5)[0])
+    c = jnp.asarray(rng.normal(size=9))
+    fn = lambda d: jnp.sum(c * ns.smallest_right_singular_vector(d, method=method))
+    check_grads(fn, (d,), order=1, modes=("rev",), eps=1e-6, atol=1e-6, rtol=1e-6)
+
+
+# --------------------------------------------------------------------------- eight-point F
+
+
+def _scene_pixels(rng, n, baseline_m, sigma, max_angle=np.deg2rad(3.0)):
+    corners = np.asarray(targets.paper_target(dtype=jnp.float64).corners)
+    p1 = corners - np.array([0.0, 0.0, -0.5])  # goal camera at (0, 0, −0.5), identity rotation
+    axes = rng.normal(size=(n, 3))
+    axes /= np.linalg.norm(axes, axis=1, keepdims=True)
+    r = Rotation.from_rotvec(axes * rng.uniform(0.0, max_angle, size=(n, 1))).as_matrix()
+    t = rng.normal(size=(n, 3))
+    t *= baseline_m / np.linalg.norm(t, axis=1, keepdims=True)
+
+    def proj(p):
+        h = p @ A_TRUE.T
+        return h[:, :2] / h[:, 2:]
+
+    x2 = np.stack([proj((p1 - ti) @ ri) for ri, ti in zip(r, t, strict=True)])
+    x1 = np.broadcast_to(proj(p1), x2.shape).copy()
+    x1 += sigma * rng.normal(size=x1.shape)
+    x2 += sigma * rng.normal(size=x2.shape)
+    ai = np.linalg.inv(A_TRUE)
+    f_true = np.stack([ai.T @ _skew(ti) @ ri @ ai for ri, ti in zip(r, t, strict=True)])
+    return x1, x2, f_true
+
+
+def _sampson_cost(f, x1, x2):
+    return np.asarray(jax.vmap(lambda f, a, b: jnp.sum(ns.sampson_errors(f, a, b) ** 2))(f, x1, x2))
+
+
+@pytest.fixture(scope="module")
+def f_fns():
+    return {
+        "qr": jax.jit(jax.vmap(ns.fundamental_matrix_qr)),
+        "qr_refined": jax.jit(jax.vmap(lambda a, b: ns.fundamental_matrix_qr(a, b, refine=ns.SAMPSON_ITERATIONS))),
+        "gram": jax.jit(jax.vmap(ep.fundamental_matrix)),
+    }
+
+
+def test_f_small_baseline_float32_fixes_gram(f_fns):
+    rng = np.random.default_rng(8)
+    dist_qr, dist_gram = [], []
+    for b in (1e-3, 2e-3, 5e-3):
+        x1, x2, f_true = _scene_pixels(rng, 16, b, 0.0)
+        a1, a2 = jnp.asarray(x1, jnp.float32), jnp.asarray(x2, jnp.float32)
+        f_qr = np.asarray(f_fns["qr"](a1, a2))
+        assert f_qr.dtype == np.float32
+        dist_qr.append(_sign_free(f_qr, f_true))
+        dist_gram.append(_sign_free(np.asarray(f_fns["gram"](a1, a2)), f_true))
+        np.testing.assert_allclose(np.linalg.norm(f_qr, axis=(1, 2)), 1.0, atol=1e-5)
+        assert np.abs(np.linalg.det(f_qr.astype(np.float64))).max() < 1e-6  # rank 2
+    dist_qr, dist_gram = np.concatenate(dist_qr), np.concatenate(dist_gram)
+    assert dist_qr.max() < F_TOL_F32, dist_qr.max()
+    # The current Gram route is not within the tolerance, and is far worse typically.
+    assert dist_gram.max() > F_TOL_F32 and np.median(dist_gram) > 10 * np.median(dist_qr), (
+        np.median(dist_gram),
+        np.median(dist_qr),
+    )
+
+
+def test_f_exact_noise_free_float64(f_fns):
+    rng = np.random.default_rng(9)
+    for b in (1e-3, 5e-3, 2e-2, 1e-1):
+        x1, x2, f_true = _scene_pixels(rng, 8, b, 0.0)
+        for name in ("qr", "qr_refined"):
+            f = np.asarray(f_fns[name](jnp.asarray(x1), jnp.asarray(x2)))
+            assert _sign_free(f, f_true).max() < EXACT_TOL_F64, (name, b)
+            # eq 5 convention: x_targetᵀ F x_current = 0
+            h1, h2 = np.c_[x1[0], np.ones(24)], np.c_[x2[0], np.ones(24)]
+            assert np.abs(np.einsum("ni,ij,nj->n", h1, f[0], h2)).max() < 1e-9
+
+
+def test_f_weights_drop_points():
+    rng = np.random.default_rng(10)
+    x1, x2, _ = _scene_pixels(rng, 1, 0.03, 0.3)
+    x1, x2 = x1[0], x2[0]
+    bad = x2.copy()
+    bad[:3] += 40.0
+    w = np.ones(24)
+    w[:3] = 0.0
+    for refine in (0, 3):
+        f_w = ns.fundamental_matrix_qr(jnp.asarray(x1), jnp.asarray(bad), jnp.asarray(w), refine=refine)
+        f_ref = ns.fundamental_matrix_qr(jnp.asarray(x1[3:]), jnp.asarray(x2[3:]), refine=refine)
+        assert _sign_free(f_w[None], f_ref[None]).max() < 1e-8
+
+
+def test_sampson_refinement_against_opencv():
+    """Under 0.5 px noise: the eight-point agrees with OpenCV's FM_8POINT; the Sampson LM
+    lowers the Sampson cost below the eight-point's, OpenCV's 8-point and LMEDS, for every pose,
+    and keeps rank 2 / unit norm; ``refine_fundamental_sampson`` on the eight-point's F gives the
+    same as ``refine=`` inside."""
+    rng = np.random.default_rng(12)
+    x1, x2, f_true = _scene_pixels(rng, 12, 0.03, 0.5)
+    # cv2 converts to float32 internally: give it float32-representable pixels.
+    x1 = x1.astype(np.float32).astype(np.float64)
+    x2 = x2.astype(np.float32).astype(np.float64)
+    a1, a2 = jnp.asarray(x1), jnp.asarray(x2)
+    f8 = np.asarray(jax.vmap(ns.fundamental_matrix_qr)(a1, a2))
+    f_lm = np.asarray(jax.vmap(lambda a, b: ns.fundamental_matrix_qr(a, b, refine=ns.SAMPSON_ITERATIONS))(a1, a2))
+    f_lm2 = np.asarray(jax.vmap(ns.refine_fundamental_sampson)(jnp.asarray(f8), a1, a2))
+    # cv2: points2ᵀ F points1 = 0 for findFundamentalMat(points1, points2): pass (current, target).
+    cv8 = np.stack([cv2.findFundamentalMat(v, u, cv2.FM_8POINT)[0] for u, v in zip(x1, x2, strict=True)])
+    cvl = np.stack([cv2.findFundamentalMat(v, u, cv2.FM_LMEDS, 0.99)[0][:3] for u, v in zip(x1, x2, strict=True)])
+    assert _sign_free(f8, cv8).max() < 1e-5
+    c8, c_lm, c_cv8, c_cvl = (_sampson_cost(jnp.asarray(f), a1, a2) for f in (f8, f_lm, cv8, cvl))
+    assert np.all(c_lm <= c8 * (1 + 1e-9)) and np.mean(c_lm) < 0.99 * np.mean(c8), (c_lm, c8)
+    assert np.all(c_lm <= c_cv8 * (1 + 1e-6)) and np.all(c_lm <= c_cvl * (1 + 1e-6))
+    assert _sign_free(f_lm, f_lm2).max() < 1e-8
+    np.testing.assert_allclose(np.linalg.norm(f_lm, axis=(1, 2)), 1.0, atol=1e-12)
+    assert np.abs(np.linalg.det(f_lm)).max() < 1e-12
+    # Closer to the truth on average than the eight-point (first-order optimal under iid noise).
+    assert np.mean(_sign_free(f_lm, f_true)) < np.mean(_sign_free(f8, f_true))
+
+
+def test_f_gradients():
+    rng = np.random.default_rng(13)
+    x1, x2, _ = _scene_pixels(rng, 1, 0.03, 0.5)
+    a1, a2 = jnp.asarray(x1[0]), jnp.asarray(x2[0])
+    c = jnp.asarray(rng.normal(size=(3, 3)))
+
+    def loss(x2, refine):
+        f = ns.fundamental_matrix_qr(a1, x2, refine=refine)
+        return jnp.sum(c * f * jnp.sign(f[2, 2]))  # sign-fixed so the loss is smooth
+
+    check_grads(lambda x: loss(x, 0), (a2,), order=1, modes=("rev",), atol=1e-6, rtol=1e-5)
+    check_grads(lambda x: loss(x, 3), (a2,), order=1, modes=("rev",), atol=1e-5, rtol=1e-4)
+    # float32, 2 mm baseline: finite.
+    y1, y2, _ = _scene_pixels(rng, 1, 2e-3, 0.0)
+    b1, b2 = jnp.asarray(y1[0], jnp.float32), jnp.asarray(y2[0], jnp.float32)
+    c32 = c.astype(jnp.float32)
+    for refine in (0, 3):
+        g = jax.grad(lambda x, refine=refine: jnp.sum(c32 * ns.fundamental_matrix_qr(b1, x, refine=refine)))(b2)
+        assert g.dtype == jnp.float32 and np.all(np.isfinite(np.asarray(g)))
