@@ -63,14 +63,20 @@ class TrackOptions:
       iterations: Gauss–Newton steps of the step fit.
       width_init: initial blur width ``w`` of the fit (px).
       damping: Levenberg–Marquardt damping (relative to the diagonal of JᵀJ).
+      passes: tracking passes; pass k + 1 predicts from pass k's corners. The first pass captures
+        a prediction up to about ``search_px − 4`` px off (profiles then reach towards the
+        corners and are biased); the second, from corners within a fraction of a pixel, removes
+        that bias. The discrete choices (rows, columns) depend on the prediction only, so the
+        gradient with respect to the image is that of the last pass.
     """
 
-    search_px: int = dataclasses.field(default=8, metadata=dict(static=True))
-    corner_margin_px: float = dataclasses.field(default=16.0, metadata=dict(static=True))
+    search_px: int = dataclasses.field(default=16, metadata=dict(static=True))
+    corner_margin_px: float = dataclasses.field(default=20.0, metadata=dict(static=True))
     min_contrast: float = dataclasses.field(default=0.2, metadata=dict(static=True))
     iterations: int = dataclasses.field(default=8, metadata=dict(static=True))
     width_init: float = dataclasses.field(default=1.2, metadata=dict(static=True))
     damping: float = dataclasses.field(default=1e-3, metadata=dict(static=True))
+    passes: int = dataclasses.field(default=2, metadata=dict(static=True))
 
     def __post_init__(self):
         if int(self.search_px) < 3:
@@ -85,6 +91,8 @@ class TrackOptions:
             raise ValueError(f"width_init must be > 0, got {self.width_init!r}")
         if not self.damping >= 0:
             raise ValueError(f"damping must be ≥ 0, got {self.damping!r}")
+        if int(self.passes) < 1:
+            raise ValueError(f"passes must be ≥ 1, got {self.passes!r}")
 
 
 @jax.tree_util.register_dataclass
@@ -272,15 +280,27 @@ def track_details(
     n_corners = int(target.corners.shape[0])
     if prev.corners.shape != (n_corners, 2):
         raise ValueError(f"prev.corners must be ({n_corners}, 2), got {prev.corners.shape}")
-    quad_idx = np.asarray(render.quads(target))  # (M, 4); validates the layout
-    edges = np.asarray(target.edges, dtype=np.int32)  # (E, 2)
+    render.quads(target)  # validates the rectangle layout
+    _corner_edges(target)
+    dtype = image.dtype
+    s_count = int(samples_per_edge)
+
+    pred = jax.lax.stop_gradient(prev.corners.astype(dtype))  # the prediction is a constant
+    for _ in range(options.passes):
+        res = _track_pass(image, pred, target, s_count, options)
+        # Corners of a failed pass fall back to its prediction, so this stays a sane prediction.
+        pred = res.measurement.corners
+    return res
+
+
+def _track_pass(image: jax.Array, pred: jax.Array, target: Target, s_count: int, options: TrackOptions) -> TrackResult:
+    """One pass of the tracker from predicted corners ``pred`` (N, 2); see :func:`track_details`."""
+    quad_idx = np.asarray(render.quads(target))
+    edges = np.asarray(target.edges, dtype=np.int32)
     corner_edges = _corner_edges(target)
     dtype = image.dtype
     h, w = image.shape
     big_l = options.search_px
-    s_count = int(samples_per_edge)
-
-    pred = jax.lax.stop_gradient(prev.corners.astype(dtype))  # the prediction is a constant
     # Outward normals from the predicted polygons' orientation (shoelace sign).
     poly = pred[quad_idx]  # (M, 4, 2)
     nxt = jnp.roll(poly, -1, axis=1)

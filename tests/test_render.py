@@ -1,6 +1,6 @@
 """Image mode: the renderer (jvs.render) and the tracker from pixels (jvs.tracking).
 
-Small images (320 × 240, f = 320 px) keep the file fast; the tracker's accuracy is held against
+Small images (400 × 300, f = 400 px) keep the file fast; the tracker's accuracy is held against
 the true projections (noise-free: 0.05 px, the issue's tolerance), against an independent
 supersampled NumPy reference image, and its gradient against central finite differences. The
 lens model is held against OpenCV's ``projectPoints`` (an independent implementation).
@@ -21,13 +21,13 @@ JAX_STRICT_PROMOTION = True
 
 S = 6  # samples per edge
 TOL_PX = 0.05  # the issue's noise-free tolerance
-W, H = 320, 240
+W, H = 400, 300
 
 
 @pytest.fixture(scope="module")
 def setup():
     dt = jnp.float64
-    camera = cam.Camera(cam.intrinsics(320.0, 320.0, 160.0, 120.0, dtype=dt), W, H)
+    camera = cam.Camera(cam.intrinsics(400.0, 400.0, 200.0, 150.0, dtype=dt), W, H)
     target = targets.paper_target(dtype=dt)
     goal = lie.Pose(jnp.eye(3, dtype=dt), jnp.array([0.0, 0.0, -0.5], dt))
     pose = goal.compose(lie.Pose(lie.so3_exp(jnp.array([0.04, -0.06, 0.08], dt)), jnp.array([0.01, -0.01, 0.02], dt)))
@@ -230,8 +230,11 @@ OPTS = render.RenderOptions.create(1.0, dtype=jnp.float64)
 
 
 @pytest.fixture(scope="module")
-def corner_fns(setup):
-    """Jitted tracked corners, and their forward-mode Jacobian, as functions of a pose twist."""
+def corner_jvp(setup):
+    """Tracked corners as a function of a pose twist, with a tangent: one compiled function.
+
+    ``f(xi, base, prev_corners, v) -> (corners (3·2,), d corners · v, valid)``.
+    """
     camera, target, _, _ = setup
 
     def corners_of(xi, base, prev_corners):
@@ -240,28 +243,24 @@ def corner_fns(setup):
         m = tracking.observe_image(camera, p, target, prev, None, OPTS, S)
         return m.corners[WATCHED].reshape(-1), m.valid
 
-    value = jax.jit(lambda *a: corners_of(*a)[0])
-    jac = jax.jit(jax.jacfwd(lambda *a: corners_of(*a)[0]))
-    valid = jax.jit(lambda *a: corners_of(*a)[1])
-    return value, jac, valid
+    @jax.jit
+    def f(xi, base, prev_corners, v):
+        (val, valid), (tan, _) = jax.jvp(lambda x: corners_of(x, base, prev_corners), (xi,), (v,))
+        return val, tan, valid
+
+    return f
 
 
-def test_tracked_corner_gradient_matches_finite_differences(setup, corner_fns):
+def test_tracked_corner_gradient_matches_finite_differences(setup, corner_jvp):
     camera, target, _, pose = setup
-    value, jac_fn, _ = corner_fns
     true_c, _ = _truth(camera, pose, target)
     prev = _prediction(true_c, 1.5, seed=1).corners
     xi0 = jnp.zeros(6, jnp.float64)
-    jac = np.asarray(jac_fn(xi0, pose, prev))  # (6 coords, 6)
+    eye = np.eye(6)
+    jac = np.stack([np.asarray(corner_jvp(xi0, pose, prev, jnp.asarray(eye[k]))[1]) for k in range(6)], axis=1)
     h = 1e-6
-    fd = np.stack(
-        [
-            (np.asarray(value(xi0.at[k].set(h), pose, prev)) - np.asarray(value(xi0.at[k].set(-h), pose, prev)))
-            / (2 * h)
-            for k in range(6)
-        ],
-        axis=1,
-    )
+    val = lambda xi: np.asarray(corner_jvp(xi, pose, prev, xi0)[0])  # noqa: E731
+    fd = np.stack([(val(xi0.at[k].set(h)) - val(xi0.at[k].set(-h))) / (2 * h) for k in range(6)], axis=1)
     assert np.all(np.isfinite(jac))
     assert np.abs(jac).max() > 10.0  # pixels per radian / metre: not trivially zero
     np.testing.assert_allclose(jac, fd, rtol=1e-4, atol=1e-3)
@@ -272,7 +271,7 @@ def test_tracked_corner_gradient_matches_finite_differences(setup, corner_fns):
     np.testing.assert_allclose(jac, np.asarray(proj(xi0)), rtol=1e-3, atol=0.05)
 
 
-def test_target_partly_out_of_view_is_invalid_not_nan(setup, track_jit, corner_fns):
+def test_target_partly_out_of_view_is_invalid_not_nan(setup, track_jit, corner_jvp):
     camera, target, goal, _ = setup
     # Slide the camera sideways until the left rectangles leave the image.
     pose = goal.compose(lie.Pose(jnp.eye(3, dtype=jnp.float64), jnp.array([-0.17, 0.0, 0.0])))
@@ -284,11 +283,11 @@ def test_target_partly_out_of_view_is_invalid_not_nan(setup, track_jit, corner_f
     assert not bool(m.valid)
     assert np.all(np.isfinite(np.asarray(m.corners))) and np.all(np.isfinite(np.asarray(m.edge_samples)))
     # The gradient through a lost track is finite too (jnp.where guards, no NaN leaks).
-    _, jac_fn, valid_fn = corner_fns
     prev = _prediction(true_c, 0.0).corners
     xi0 = jnp.zeros(6, jnp.float64)
-    assert not bool(valid_fn(xi0, pose, prev))
-    assert np.all(np.isfinite(np.asarray(jac_fn(xi0, pose, prev))))
+    _, tangent, valid = corner_jvp(xi0, pose, prev, jnp.ones(6, jnp.float64))
+    assert not bool(valid)
+    assert np.all(np.isfinite(np.asarray(tangent)))
 
 
 def test_no_edge_found_is_invalid_not_nan(setup, track_jit):
