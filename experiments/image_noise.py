@@ -83,6 +83,10 @@ def _corr(x: np.ndarray, y: np.ndarray) -> float:
     return float(np.sum(x * y) / den) if den > 0 else float("nan")
 
 
+def _fmt(x: float, spec: str = "+.2f") -> str:
+    return "—" if not np.isfinite(x) else format(x, spec)
+
+
 def errors_table(reps: int, n_poses: int, seed: int) -> str:
     scene = loop.default_scene(dtype=jnp.float32)
     target = scene.target
@@ -149,6 +153,8 @@ def errors_table(reps: int, n_poses: int, seed: int) -> str:
                 rho_c = _corr(c0, c1)
                 dev = ee - ee.mean()
                 kurt = float(np.mean(dev**4) / np.mean(dev**2) ** 2 - 3.0) if noise > 0 else float("nan")
+                if noise == 0:  # deterministic errors: correlations over repetitions are not defined
+                    rho1 = rho2 = rho_c = float("nan")
                 # Location noise of a fitted erf step (Fisher information of t₀ alone, continuum
                 # limit): σ_t₀ = (σ_n / C) √(2√π w) along the walk, w = σ_eff / |n_w|; along the
                 # normal × |n_w|. σ_n includes the 8-bit rounding, (1/255)/√12.
@@ -158,7 +164,8 @@ def errors_table(reps: int, n_poses: int, seed: int) -> str:
                 lines.append(
                     f"| {psf} | {noise} | {'on' if q else 'off'} | {ok.mean():.2f} | {c_rms:.4f} | "
                     f"{np.abs(ce).max():.4f} | {e_rms:.4f} | {ee.mean():+.4f} | {np.abs(ee).max():.4f} | "
-                    f"{kurt:.1f} | {pred:.4f} | {e_rms:.3f} / {c_rms:.3f} | {rho1:+.2f} | {rho2:+.2f} | {rho_c:+.2f} |"
+                    f"{_fmt(kurt, '.1f')} | {pred:.4f} | {e_rms:.3f} / {c_rms:.3f} | {_fmt(rho1)} | {_fmt(rho2)} | "
+                    f"{_fmt(rho_c)} |"
                 )
                 print(lines[-1], flush=True)
     # Independent reference renderer, noise-free, goal pose.
@@ -217,7 +224,9 @@ def speed_table(n: int) -> str:
     scene = loop.default_scene(dtype=jnp.float32)
     target = scene.target
     edges = np.asarray(target.edges)
-    pose = displaced_poses(scene, 1)[1]
+    poses = displaced_poses(scene, 8)[1:]  # distinct poses: a batch must not render one image 8 times
+    pose = poses[0]
+    pose_b = jax.tree.map(lambda *x: jnp.stack(x), *poses)
     truth = render.project(scene.camera, pose, target.corners)[0]
     prev = cam.Measurement(truth + 0.5, jnp.zeros((len(edges), S, 2), jnp.float32), jnp.array(True))
     lens = render.Lens.create(k1=-0.1)
@@ -241,8 +250,8 @@ def speed_table(n: int) -> str:
                     f = jax.jit(fn)
                     args = (pose, key)
                 else:
-                    f = jax.jit(jax.vmap(fn, in_axes=(None, 0)))
-                    args = (pose, jax.random.split(key, batch))
+                    f = jax.jit(jax.vmap(fn))
+                    args = (pose_b, jax.random.split(key, batch))
                 sec = _time(f, *args, n=n) / batch
                 rows.append(f"| {name} | {label} | {batch} | {1e3 * sec:.1f} | {_mem_mib(f, *args)} |")
                 print(rows[-1], flush=True)
