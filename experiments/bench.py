@@ -54,15 +54,14 @@ def make_inputs(plant_kind: str, batch: int, dtype, samples: int, steps: int, ph
     cfg = cfgmod.from_dict(
         dict(
             plant=dict(kind=plant_kind, physics_dt=physics_dt),
-            estimator=dict(samples_per_edge=samples),
-            stop=dict(d_px=0.0, theta_deg=0.0, max_steps=steps),
+            # early_exit as the pre-refactor config's default (a while_loop; the stop rule is off,
+            # so every trial still runs every step)
+            loop=dict(samples_per_edge=samples, stop_d_px=0.0, stop_theta_deg=0.0, max_steps=steps, early_exit=True),
         )
     )
-    scene = cfgmod.build_scene(cfg, dtype)
-    plant = cfgmod.build_plant(cfg, scene)
-    gains = cfgmod.build_gains(cfg, dtype)
-    trials = paper.trials_for(paper.SETS[0], batch, 0, gains, 0.1, dtype=dtype)
-    return plant, scene, trials, cfgmod.build_loop_config(cfg)
+    setup = cfgmod.build(cfg, dtype)
+    trials = paper.trials_for(paper.SETS[0], batch, 0, setup.gains, 0.1, dtype=dtype)
+    return setup.plant, setup.scene, trials, setup.loop
 
 
 def bench_jvs(plant_kind, batch, dtype, samples, steps, repeats, physics_dt=0.002, shard=False):
@@ -90,11 +89,27 @@ def bench_numpy(n_trials, samples, steps):
     tg = scene.target
     es = np.asarray(tg.edge_samples(samples))
     args = lambda i: (  # noqa: E731
-        np.asarray(scene.camera.a), scene.camera.width, scene.camera.height, np.asarray(tg.corners), es,
-        tg.lines_by_direction, np.asarray(scene.goal_camera.rot), np.asarray(scene.goal_camera.trans),
-        np.asarray(trials.calibration.a_est[i]), np.asarray(trials.calibration.r_tilde[i]),
-        np.asarray(trials.calibration.t_tilde[i]), np.asarray(trials.start.rot[i]), np.asarray(trials.start.trans[i]),
-        0.1, i, float(trials.gains.k_omega[i]), float(trials.gains.k_v[i]), steps, lcfg.dt, 0.0, 0.0,
+        np.asarray(scene.camera.a),
+        scene.camera.width,
+        scene.camera.height,
+        np.asarray(tg.corners),
+        es,
+        tg.lines_by_direction,
+        np.asarray(scene.goal_camera.rot),
+        np.asarray(scene.goal_camera.trans),
+        np.asarray(trials.calibration.a_est[i]),
+        np.asarray(trials.calibration.r_tilde[i]),
+        np.asarray(trials.calibration.t_tilde[i]),
+        np.asarray(trials.start.rot[i]),
+        np.asarray(trials.start.trans[i]),
+        0.1,
+        i,
+        float(trials.gains.k_omega[i]),
+        float(trials.gains.k_v[i]),
+        steps,
+        lcfg.dt,
+        0.0,
+        0.0,
     )
     t0 = time.perf_counter()
     for i in range(n_trials):
@@ -112,8 +127,11 @@ def main(argv=None):
     p.add_argument("--repeats", type=int, default=3)
     p.add_argument("--physics-dt", type=float, default=0.002, help="MJX physics timestep (s); period 0.04 s")
     p.add_argument("--numpy", type=int, default=0, help="trials of the NumPy baseline (0: skip)")
-    p.add_argument("--all-cores", action="store_true",
-                   help="one CPU device per core, the batch split over them (XLA CPU may deadlock: BENCHMARKS.md)")
+    p.add_argument(
+        "--all-cores",
+        action="store_true",
+        help="one CPU device per core, the batch split over them (XLA CPU may deadlock: BENCHMARKS.md)",
+    )
     args = p.parse_args(argv)
     if args.all_cores:
         jax.config.update("jax_num_cpu_devices", os.cpu_count())
@@ -124,20 +142,26 @@ def main(argv=None):
     base = bench_numpy(args.numpy, args.samples, args.steps) if args.numpy else None
     if base:
         print(f"NumPy per-trial loop: {base:.3g} trial-steps/s on CPU ({os.cpu_count()} cores)\n", flush=True)
-    print("| device | plant | dtype | batch | compile (s) | trial-steps/s | peak memory |" + (" ×NumPy |" if base else ""))
+    print(
+        "| device | plant | dtype | batch | compile (s) | trial-steps/s | peak memory |" + (" ×NumPy |" if base else "")
+    )
     print("|---|---|---|---|---|---|---|" + ("---|" if base else ""), flush=True)
     for plant_kind in args.plants:
         for dt_name in args.dtypes:
             dtype = jnp.float32 if dt_name == "f32" else jnp.float64
             for b in args.batches:
                 try:
-                    comp, rate = bench_jvs(plant_kind, b, dtype, args.samples, args.steps, args.repeats, args.physics_dt,
-                                           args.all_cores)
+                    comp, rate = bench_jvs(
+                        plant_kind, b, dtype, args.samples, args.steps, args.repeats, args.physics_dt, args.all_cores
+                    )
                 except Exception as e:  # noqa: BLE001 - report OOM and go on
                     print(f"| {dev} | {plant_kind} | {dt_name} | {b} | failed: {type(e).__name__} | | | ", flush=True)
                     continue
                 ratio = f" {rate / base:.0f} |" if base else ""
-                print(f"| {dev} | {plant_kind} | {dt_name} | {b} | {comp:.1f} | {rate:.3g} | {_peak_memory()} |{ratio}", flush=True)
+                print(
+                    f"| {dev} | {plant_kind} | {dt_name} | {b} | {comp:.1f} | {rate:.3g} | {_peak_memory()} |{ratio}",
+                    flush=True,
+                )
 
 
 if __name__ == "__main__":

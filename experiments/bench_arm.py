@@ -27,7 +27,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from jvs import lie, loop
-from jvs.plants import arm
+from jvs.plants import arm, mjx_arm
+from jvs.plants import dh as dhk
 
 BACKENDS = ("kinematic", "mjx", "mujoco-c", "loop-kinematic", "loop-mjx")
 
@@ -72,6 +73,7 @@ def bench_plant(plant, batch: int, steps: int, dt: float, repeats: int) -> float
     states = jax.jit(jax.vmap(plant.init))(_starts(batch))
     twists = jnp.asarray(np.random.default_rng(1).normal(0, 0.05, (batch, 6)), jnp.float32)
 
+    @lie.full_precision  # as the loop traces the plant (jvs.loop.run_trial)
     def roll(state, twist):
         def body(s, _):
             return plant.step(s, twist, dt), None
@@ -90,8 +92,9 @@ def bench_loop(plant, batch: int, steps: int, dt: float, repeats: int) -> float:
     a_est = [[200.0, 0.0, 320.0], [0.0, 200.0, 240.0], [0.0, 0.0, 1.0]]
     rng = np.random.default_rng(2)
     trials = [
-        loop.make_trial(a_est, start_rotvec=tuple(rng.uniform(-0.1, 0.1, 3)),
-                        start_trans=tuple(rng.uniform(-0.03, 0.03, 3)), seed=i)
+        loop.make_trial(
+            a_est, start_rotvec=tuple(rng.uniform(-0.1, 0.1, 3)), start_trans=tuple(rng.uniform(-0.03, 0.03, 3)), seed=i
+        )
         for i in range(min(batch, 64))
     ]
     trials = jax.tree.map(lambda *x: jnp.stack(x), *trials)
@@ -101,17 +104,16 @@ def bench_loop(plant, batch: int, steps: int, dt: float, repeats: int) -> float:
     return batch * steps / _time(fn, trials, repeats=repeats)
 
 
-def bench_mujoco_c(batch: int, steps: int, substeps: int, timestep: float, repeats: int,
-                   threads: int) -> float:
+def bench_mujoco_c(batch: int, steps: int, substeps: int, timestep: float, repeats: int, threads: int) -> float:
     """Trial-steps/s of MuJoCo C (``mujoco.rollout``), ``substeps`` physics steps per trial-step."""
     import mujoco
     from mujoco import rollout
 
-    m = arm.load_mj_model(timestep=timestep)
+    m = mjx_arm.load_mj_model(timestep=timestep)
     m.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_LIMIT)
     nstep = steps * substeps
     d = mujoco.MjData(m)
-    d.qpos[:] = arm.dhk.PUMA560_QN
+    d.qpos[:] = dhk.PUMA560_QN
     state0 = np.zeros(mujoco.mj_stateSize(m, mujoco.mjtState.mjSTATE_FULLPHYSICS))
     mujoco.mj_getState(m, d, state0, mujoco.mjtState.mjSTATE_FULLPHYSICS)
     init = np.tile(state0, (batch, 1))
@@ -136,18 +138,22 @@ def main(argv=None) -> None:
     ap.add_argument("--timestep", type=float, default=0.01, help="MJX / MuJoCo C physics timestep (s)")
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--threads", type=int, default=os.cpu_count() or 1, help="mujoco.rollout threads")
-    ap.add_argument("--max-mjx-batch", type=int, default=1 << 30,
-                    help="skip MJX batches above this (CPU memory / time)")
+    ap.add_argument(
+        "--max-mjx-batch", type=int, default=1 << 30, help="skip MJX batches above this (CPU memory / time)"
+    )
     args = ap.parse_args(argv)
 
     substeps = int(round(args.dt / args.timestep))
     print(f"device: {_device_name()}")
-    print(f"jax {jax.__version__}; control period {args.dt} s; physics timestep {args.timestep} s "
-          f"({substeps} substeps); {args.steps} periods per trial; best of {args.repeats}")
-    kin = arm.make_kinematic_arm()
-    mjx_arm = None
+    print(
+        f"jax {jax.__version__}; control period {args.dt} s; physics timestep {args.timestep} s "
+        f"({substeps} substeps); {args.steps} periods per trial; best of {args.repeats}"
+    )
+    goal = loop.default_scene().goal_camera  # the goal tool of an exact mount; _starts are around it
+    kin = arm.make_kinematic_arm(goal)
+    mjx = None
     if any(b in ("mjx", "loop-mjx") for b in args.backends):
-        mjx_arm = arm.make_mjx_arm(control_dt=args.dt, timestep=args.timestep)
+        mjx = mjx_arm.make_mjx_arm(goal, control_dt=args.dt, timestep=args.timestep)
 
     rows = []
     print(f"{'backend':<16}{'batch':>8}{'trial-steps/s':>16}{'physics steps/s':>18}")
@@ -158,11 +164,11 @@ def main(argv=None) -> None:
             if backend == "kinematic":
                 rate = bench_plant(kin, b, args.steps, args.dt, args.repeats)
             elif backend == "mjx":
-                rate = bench_plant(mjx_arm, b, args.steps, args.dt, args.repeats)
+                rate = bench_plant(mjx, b, args.steps, args.dt, args.repeats)
             elif backend == "loop-kinematic":
                 rate = bench_loop(kin, b, args.steps, args.dt, args.repeats)
             elif backend == "loop-mjx":
-                rate = bench_loop(mjx_arm, b, args.steps, args.dt, args.repeats)
+                rate = bench_loop(mjx, b, args.steps, args.dt, args.repeats)
             else:
                 rate = bench_mujoco_c(b, args.steps, substeps, args.timestep, args.repeats, args.threads)
             phys = f"{rate * substeps:.3g}" if backend in ("mjx", "loop-mjx", "mujoco-c") else "-"

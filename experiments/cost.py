@@ -25,11 +25,11 @@ PEAK_BYTES = 3.35e12
 
 
 def cost(steps: int, batch: int, samples: int, dtype):
-    cfg = cfgmod.from_dict(dict(estimator=dict(samples_per_edge=samples), stop=dict(d_px=0, theta_deg=0, max_steps=steps)))
-    scene = cfgmod.build_scene(cfg, dtype)
-    plant = cfgmod.build_plant(cfg, scene)
-    trials = paper.trials_for(paper.SETS[0], batch, 0, cfgmod.build_gains(cfg, dtype), 0.1, dtype=dtype)
-    lcfg = cfgmod.build_loop_config(cfg)
+    loop_cfg = dict(samples_per_edge=samples, stop_d_px=0, stop_theta_deg=0, max_steps=steps, early_exit=True)
+    cfg = cfgmod.from_dict(dict(loop=loop_cfg))
+    setup = cfgmod.build(cfg, dtype)
+    plant, scene, lcfg = setup.plant, setup.scene, setup.loop
+    trials = paper.trials_for(paper.SETS[0], batch, 0, setup.gains, 0.1, dtype=dtype)
     compiled = jax.jit(lambda tr: loop.run_batch(plant, scene, tr, lcfg).trans_err_mm).lower(trials).compile()
     ca = compiled.cost_analysis()
     ca = ca[0] if isinstance(ca, (list, tuple)) else ca
@@ -44,10 +44,14 @@ def main(argv=None):
     dtype, name = jnp.float32, "f32"
     flops, nbytes = cost(1, args.batch, args.samples, dtype)
     per_f, per_b = flops / args.batch, nbytes / args.batch
-    print(f"per trial-step ({name}, {args.samples} samples/edge, XLA cost analysis on {jax.devices()[0].platform}): "
-          f"{per_f:.3g} FLOP, {per_b:.3g} bytes accessed (arithmetic intensity {per_f / per_b:.2f} FLOP/byte)")
-    print(f"H100 ceiling: compute {PEAK_FLOPS[name] / per_f:.3g} trial-steps/s, "
-          f"memory {PEAK_BYTES / per_b:.3g} trial-steps/s (if every byte went to HBM)")
+    print(
+        f"per trial-step ({name}, {args.samples} samples/edge, XLA cost analysis on {jax.devices()[0].platform}): "
+        f"{per_f:.3g} FLOP, {per_b:.3g} bytes accessed (arithmetic intensity {per_f / per_b:.2f} FLOP/byte)"
+    )
+    print(
+        f"H100 ceiling: compute {PEAK_FLOPS[name] / per_f:.3g} trial-steps/s, "
+        f"memory {PEAK_BYTES / per_b:.3g} trial-steps/s (if every byte went to HBM)"
+    )
 
 
 if __name__ == "__main__":

@@ -1,6 +1,7 @@
 """Estimation error against pixel noise and samples per edge (the table in docs/estimation.md).
 
     python experiments/estimation_noise.py --poses 400 > docs/estimation_table.md
+    python experiments/estimation_noise.py --poses 2 --directions 6 --noise 0.1 --samples 2   # one row
 
 For random displacements of the default camera (rotation 5–20° about a random axis, translation
 2–8 cm in a random direction) it images the target with Gaussian pixel noise, runs the
@@ -27,14 +28,13 @@ def _angle_deg(a, b):
     return jnp.rad2deg(jnp.arccos(jnp.clip(jnp.dot(lie.normalize(a), lie.normalize(b)), -1.0, 1.0)))
 
 
+@lie.full_precision  # as jvs.loop.run_trial traces the estimator (TF32 would wreck the Grams on a GPU)
 def errors(scene: loop.Scene, target: targets.Target, samples: int, sigma: float, key):
     """Errors of one random displacement. Returns (4,): θ err, axis err, t err (deg), d at goal (px)."""
     k_rot, k_ang, k_dir, k_mag, k1, k2, k3 = jax.random.split(key, 7)
     axis = lie.normalize(jax.random.normal(k_rot, (3,)))
     angle = jnp.deg2rad(jax.random.uniform(k_ang, (), minval=5.0, maxval=20.0))
-    trans = lie.normalize(jax.random.normal(k_dir, (3,))) * jax.random.uniform(
-        k_mag, (), minval=0.02, maxval=0.08
-    )
+    trans = lie.normalize(jax.random.normal(k_dir, (3,))) * jax.random.uniform(k_mag, (), minval=0.02, maxval=0.08)
     goal = scene.goal_camera
     cur = goal.compose(lie.Pose(lie.so3_exp(angle * axis), trans))
     rel = goal.inverse().compose(cur)
@@ -43,8 +43,9 @@ def errors(scene: loop.Scene, target: targets.Target, samples: int, sigma: float
     m_goal = cam.observe(scene.camera, goal, target.corners, es, k1, sigma)
     m_cur = cam.observe(scene.camera, cur, target.corners, es, k2, sigma)
     m_goal_again = cam.observe(scene.camera, goal, target.corners, es, k3, sigma)
-    est = ep.estimate_vanishing(m_cur, m_goal, a, target.lines_by_direction)
-    at_goal = ep.estimate_vanishing(m_goal_again, m_goal, a, target.lines_by_direction)
+    ctx = ep.make_context(a, m_goal, target.lines_by_direction)
+    est = ep.estimate_vanishing(ctx, m_cur, k2)  # the key is unused: the estimator is deterministic
+    at_goal = ep.estimate_vanishing(ctx, m_goal_again, k3)
     theta_true = lie.rotation_angle(rel.rot)
     return jnp.stack(
         [
@@ -60,17 +61,24 @@ def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--poses", type=int, default=400)
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--directions", type=int, nargs="+", default=[4, 6], choices=(4, 6), help="targets (rows)")
+    p.add_argument("--noise", type=float, nargs="+", default=[0.1, 0.5, 1.0], help="pixel noise σ (rows)")
+    p.add_argument("--samples", type=int, nargs="+", default=[2, 8, 32], help="samples per edge (rows)")
     args = p.parse_args(argv)
     scene = loop.default_scene()
-    print(f"Default camera (f = 500 px, 640×480) at 0.5 m; {args.poses} random displacements per row; "
-          f"a_est = A; JAX {jax.__version__} on {jax.devices()[0].device_kind}.\n")
-    print("| target | noise (px) | samples/edge | θ error RMS (°) | axis error median (°) | "
-          "translation dir. error median (°) | d(T) at goal median (px) |")
+    print(
+        f"Default camera (f = 500 px, 640×480) at 0.5 m; {args.poses} random displacements per row; "
+        f"a_est = A; JAX {jax.__version__} on {jax.devices()[0].device_kind}.\n"
+    )
+    print(
+        "| target | noise (px) | samples/edge | θ error RMS (°) | axis error median (°) | "
+        "translation dir. error median (°) | d(T) at goal median (px) |"
+    )
     print("|---|---|---|---|---|---|---|")
-    for n_dir in (4, 6):
+    for n_dir in args.directions:
         target = targets.paper_target(n_directions=n_dir)
-        for sigma in (0.1, 0.5, 1.0):
-            for samples in (2, 8, 32):
+        for sigma in args.noise:
+            for samples in args.samples:
                 keys = jax.random.split(jax.random.PRNGKey(args.seed), args.poses)
                 fn = jax.jit(jax.vmap(lambda k: errors(scene, target, samples, sigma, k)))
                 r = np.asarray(fn(keys))

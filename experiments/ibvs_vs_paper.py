@@ -1,6 +1,7 @@
 """The paper's law against classic IBVS on the same calibration errors (table in docs/control.md).
 
     python experiments/ibvs_vs_paper.py --trials 400
+    python experiments/ibvs_vs_paper.py --trials 4 --steps 5 --block-size 4    # smoke test
 
 Noise-free, kinematic plant, 400 steps (16 s), stop rule d(T) < 1 px and θ < 0.5°, the paper's
 law with the vanishing-point estimator; IBVS (interaction matrix at the mean of current and
@@ -23,17 +24,25 @@ def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--trials", type=int, default=400)
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--steps", type=int, default=400, help="step limit")
+    p.add_argument("--block-size", type=int, default=sweep.BLOCK_SIZE, help="trials per compiled call")
     args = p.parse_args(argv)
     scene = loop.default_scene()
     dist = sampling.TrialDistribution(
-        focal_scale_x=(0.2, 5.0), pp_offset_px=(0.0, 150.0), r_tilde_deg=(0.0, 60.0),
-        start_rot_deg=(2.0, 10.0), start_trans_mm=(10.0, 50.0),
+        focal_scale_x=(0.2, 5.0),
+        pp_offset_px=(0.0, 150.0),
+        r_tilde_deg=(0.0, 60.0),
+        start_rot_deg=(2.0, 10.0),
+        start_trans_mm=(10.0, 50.0),
     )
-    cfg = loop.LoopConfig(max_steps=400, early_exit=True)
     rows = {}
-    for name, gains in (("Taylor–Ostrowski (eqs 9–10)", control.Gains.default()), ("IBVS", control.IBVSGains.default())):
+    for name, law in (("Taylor–Ostrowski (eqs 9–10)", "taylor_ostrowski"), ("IBVS", "ibvs")):
+        cfg = loop.LoopConfig(law=law, max_steps=args.steps, early_exit=True)
+        gains = control.LAWS[law].default_gains()  # Gains / IBVSGains (z_goal 0.5 m)
         trials, params = sampling.sample(dist, scene, args.trials, seed=args.seed, gains=gains)
-        m = sweep.sweep(KinematicPlant(), scene, trials, cfg, chunk_size=512, progress=False)
+        m = sweep.sweep(
+            KinematicPlant(), scene, trials, cfg, chunk_size=512, progress=False, block_size=args.block_size
+        )
         rows[name] = (m, params["focal_scale_x"])
     print(f"{args.trials} trials per law, same samples; JAX {jax.__version__} on {jax.devices()[0].device_kind}\n")
     print("| law | focal scale | converged | median steps (converged) | median final error (° / mm) |")
@@ -41,10 +50,14 @@ def main(argv=None):
     for name, (m, fs) in rows.items():
         for lo, hi in ((0.2, 0.5), (0.5, 2.0), (2.0, 5.0)):
             sel = (fs >= lo) & (fs < hi)
+            if not sel.any():  # a small --trials may leave a bin empty
+                continue
             conv = m["outcome"][sel] == outcomes.CONVERGED
             steps = np.median(m["steps"][sel][conv]) if conv.any() else float("nan")
-            print(f"| {name} | {lo}–{hi} | {conv.mean():.3f} | {steps:.0f} | "
-                  f"{np.median(m['rot_err_deg'][sel]):.3f} / {np.median(m['trans_err_mm'][sel]):.2f} |")
+            print(
+                f"| {name} | {lo}–{hi} | {conv.mean():.3f} | {steps:.0f} | "
+                f"{np.median(m['rot_err_deg'][sel]):.3f} / {np.median(m['trans_err_mm'][sel]):.2f} |"
+            )
 
 
 if __name__ == "__main__":

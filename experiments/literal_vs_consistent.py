@@ -26,6 +26,7 @@ def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--trials", type=int, default=500)
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--steps", type=int, default=600, help="step limit")
     args = p.parse_args(argv)
     from jvs import camera as cam
 
@@ -41,7 +42,7 @@ def main(argv=None):
     axis = lie.normalize(jax.random.normal(k2, (n, 3)))
     trans = lie.normalize(jax.random.normal(k3, (n, 3))) * jax.random.uniform(k4, (n, 1), minval=0.02, maxval=0.08)
     base = loop.make_trial(scene.camera.a)
-    cfg = loop.LoopConfig(estimator="oracle", max_steps=600, keep_trajectory=True)
+    cfg = loop.LoopConfig(estimator="oracle", max_steps=args.steps, keep_trajectory=True)
     print(f"{n} starts; JAX {jax.__version__} on {jax.devices()[0].device_kind}\n")
     print("| law | start angle (°) | converged | median steps | ‖T‖ ever increased | median path / distance |")
     print("|---|---|---|---|---|---|")
@@ -62,6 +63,8 @@ def main(argv=None):
         a = np.asarray(angle)
         for lo, hi in ((10, 30), (30, 45), (45, 60)):
             m = (a >= lo) & (a < hi)
+            if not m.any():  # a small --trials may leave a bin empty
+                continue
             conv = np.asarray(res.outcome)[m] == outcomes.CONVERGED
             print(
                 f"| {'literal (eq 10 as printed)' if literal else 'frame-consistent (default)'} | {lo}–{hi} | "

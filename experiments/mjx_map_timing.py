@@ -1,6 +1,6 @@
 """Time a 10k-calibration × 500-step map with the MJX arm (issue 6 target: ≤ 5 s after compile).
 
-    python experiments/mjx_map_timing.py --trials 10000 --steps 500
+python experiments/mjx_map_timing.py --trials 10000 --steps 500
 """
 
 from __future__ import annotations
@@ -12,7 +12,7 @@ import jax
 import numpy as np
 
 from jvs import config as cfgmod
-from jvs import loop, sampling
+from jvs import loop, outcomes, sampling
 
 
 def main(argv=None):
@@ -22,22 +22,27 @@ def main(argv=None):
     p.add_argument("--estimator", default="vanishing")
     p.add_argument("--physics-dt", type=float, default=0.002, help="MJX physics timestep (s); period 0.04 s")
     args = p.parse_args(argv)
-    cfg = cfgmod.from_dict(dict(plant=dict(kind="mjx_arm", physics_dt=args.physics_dt), estimator=dict(kind=args.estimator),
-                                stop=dict(max_steps=args.steps, early_exit=False)))
-    scene = cfgmod.build_scene(cfg)
-    plant = cfgmod.build_plant(cfg, scene)
+    cfg = cfgmod.from_dict(
+        dict(
+            plant=dict(kind="mjx_arm", physics_dt=args.physics_dt),
+            loop=dict(estimator=args.estimator, max_steps=args.steps, early_exit=False),
+        )
+    )
+    setup = cfgmod.build(cfg)
+    plant, scene, lcfg = setup.plant, setup.scene, setup.loop
     dist = sampling.TrialDistribution(focal_scale_x=(0.5, 2.0), r_tilde_deg=(0.0, 60.0), t_tilde_mm=(0.0, 50.0))
-    trials, _ = sampling.sample(dist, scene, args.trials, seed=0, gains=cfgmod.build_gains(cfg))
-    lcfg = cfgmod.build_loop_config(cfg)
+    trials, _ = sampling.sample(dist, scene, args.trials, seed=0, gains=setup.gains)
     t0 = time.perf_counter()
     fn = jax.jit(lambda t: loop.run_batch(plant, scene, t, lcfg).outcome).lower(trials).compile()
     comp = time.perf_counter() - t0
     t0 = time.perf_counter()
     out = np.asarray(jax.block_until_ready(fn(trials)))
     run = time.perf_counter() - t0
-    print(f"MJX arm map, {args.trials} calibrations × {args.steps} steps ({args.estimator}, physics h {args.physics_dt * 1e3:g} ms), "
-          f"{jax.devices()[0].device_kind}: compile {comp:.1f} s, run {run:.2f} s "
-          f"({args.trials * args.steps / run:.3g} trial-steps/s); converged {np.mean(out == 0):.3f}")
+    print(
+        f"MJX arm map, {args.trials} calibrations × {args.steps} steps ({args.estimator}, physics h {args.physics_dt * 1e3:g} ms), "
+        f"{jax.devices()[0].device_kind}: compile {comp:.1f} s, run {run:.2f} s "
+        f"({args.trials * args.steps / run:.3g} trial-steps/s); converged {np.mean(out == outcomes.CONVERGED):.3f}"
+    )
 
 
 if __name__ == "__main__":

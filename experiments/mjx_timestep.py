@@ -12,7 +12,6 @@ each ``h`` is ``experiments/bench.py --plants mjx_arm --physics-dt H``.
 from __future__ import annotations
 
 import argparse
-import dataclasses
 
 import jax
 import jax.numpy as jnp
@@ -23,17 +22,24 @@ from jvs import lie, loop, paper
 
 
 def trajectories(physics_dt: float, trials: int, steps: int):
-    cfg = cfgmod.from_dict(dict(plant=dict(kind="mjx_arm", physics_dt=physics_dt),
-                                stop=dict(d_px=0.0, theta_deg=0.0, max_steps=steps)))
-    scene = cfgmod.build_scene(cfg)
-    plant = cfgmod.build_plant(cfg, scene)
-    batch = paper.trials_for(paper.SETS[0], trials, 0, cfgmod.build_gains(cfg), 0.0)
-    lcfg = cfgmod.build_loop_config(cfg)
-    lcfg = dataclasses.replace(lcfg, keep_trajectory=True)
+    cfg = cfgmod.from_dict(
+        dict(
+            plant=dict(kind="mjx_arm", physics_dt=physics_dt),
+            loop=dict(stop_d_px=0.0, stop_theta_deg=0.0, max_steps=steps, keep_trajectory=True),
+        )
+    )
+    setup = cfgmod.build(cfg)
+    plant, scene, lcfg = setup.plant, setup.scene, setup.loop
+    batch = paper.trials_for(paper.SETS[0], trials, 0, setup.gains, 0.0)
     res = jax.jit(lambda t: loop.run_batch(plant, scene, t, lcfg))(batch)
     tr = res.trajectory
-    return (np.asarray(tr["tool_rot"]), np.asarray(tr["tool_trans"]),
-            np.asarray(res.rot_err_deg), np.asarray(res.trans_err_mm), np.asarray(res.outcome))
+    return (
+        np.asarray(tr["tool_rot"]),
+        np.asarray(tr["tool_trans"]),
+        np.asarray(res.rot_err_deg),
+        np.asarray(res.trans_err_mm),
+        np.asarray(res.outcome),
+    )
 
 
 def main(argv=None):
@@ -46,16 +52,24 @@ def main(argv=None):
     ref_h = min(runs)
     ref_rot, ref_trans = runs[ref_h][0], runs[ref_h][1]
     angle = jax.jit(jax.vmap(lambda a, b: lie.rotation_angle(a.T @ b)))
-    print(f"{args.trials} trials × {args.steps} steps, set-1 calibration, noise-free; reference h = {ref_h * 1e3:g} ms; "
-          f"{jax.devices()[0].device_kind}\n")
-    print("| physics h (ms) | substeps per period | max tool-position gap (mm) | max tool-rotation gap (°) "
-          "| final rot err (°) | final trans err (mm) | outcomes = reference |")
+    print(
+        f"{args.trials} trials × {args.steps} steps, set-1 calibration, noise-free; reference h = {ref_h * 1e3:g} ms; "
+        f"{jax.devices()[0].device_kind}\n"
+    )
+    print(
+        "| physics h (ms) | substeps per period | max tool-position gap (mm) | max tool-rotation gap (°) "
+        "| final rot err (°) | final trans err (mm) | outcomes = reference |"
+    )
     print("|---|---|---|---|---|---|---|")
     for h, (rot, trans, rerr, terr, outc) in runs.items():
         gap_t = 1e3 * np.max(np.linalg.norm(trans - ref_trans, axis=-1))
-        gap_r = np.degrees(np.max(np.asarray(angle(jnp.asarray(rot.reshape(-1, 3, 3)), jnp.asarray(ref_rot.reshape(-1, 3, 3))))))
-        print(f"| {h * 1e3:g} | {round(0.04 / h)} | {gap_t:.3g} | {gap_r:.3g} | {rerr.mean():.3g} | {terr.mean():.3g} "
-              f"| {np.mean(outc == runs[ref_h][4]):.0%} |")
+        gap_r = np.degrees(
+            np.max(np.asarray(angle(jnp.asarray(rot.reshape(-1, 3, 3)), jnp.asarray(ref_rot.reshape(-1, 3, 3)))))
+        )
+        print(
+            f"| {h * 1e3:g} | {round(0.04 / h)} | {gap_t:.3g} | {gap_r:.3g} | {rerr.mean():.3g} | {terr.mean():.3g} "
+            f"| {np.mean(outc == runs[ref_h][4]):.0%} |"
+        )
 
 
 if __name__ == "__main__":

@@ -119,8 +119,29 @@ def cheirality(m1, m2, m, u):
     return 1.0 if (np.sign(z1) + np.sign(z2)).sum() >= 0 else -1.0
 
 
-def run_trial(a, width, height, corners, edge_samples, groups, goal_r, goal_t, a_est, r_tilde, t_tilde,
-              start_r, start_t, noise_px, seed, k_omega, k_v, max_steps, dt, stop_d, stop_theta_rad):
+def run_trial(
+    a,
+    width,
+    height,
+    corners,
+    edge_samples,
+    groups,
+    goal_r,
+    goal_t,
+    a_est,
+    r_tilde,
+    t_tilde,
+    start_r,
+    start_t,
+    noise_px,
+    seed,
+    k_omega,
+    k_v,
+    max_steps,
+    dt,
+    stop_d,
+    stop_theta_rad,
+):
     """One trial. Returns (outcome code, steps, rot error °, trans error mm) as jvs.loop does."""
     rng = np.random.default_rng(seed)
     mount_r, mount_t = r_tilde.T, -r_tilde.T @ t_tilde  # camera in tool frame

@@ -1,6 +1,6 @@
 """Throughput of each stage of the pipeline alone (vmap + jit), to see where a trial-step goes.
 
-    python experiments/profile_stages.py --batch 4096 [--cost]
+python experiments/profile_stages.py --batch 4096 [--cost]
 """
 
 from __future__ import annotations
@@ -22,6 +22,8 @@ def main(argv=None):
     p.add_argument("--samples", type=int, default=8)
     p.add_argument("--cost", action="store_true", help="also XLA's FLOP and byte counts per trial-step")
     args = p.parse_args(argv)
+    # full-precision products, as jvs.loop.run_trial traces these stages (lie.full_precision)
+    jax.config.update("jax_default_matmul_precision", "highest")
     b = args.batch
     scene = loop.default_scene()
     tg, a = scene.target, scene.camera.a
@@ -37,18 +39,25 @@ def main(argv=None):
     hinf = jax.vmap(lambda x, y: ep.h_infinity_from_vanishing_points(x, y, cond))
     h = jax.jit(hinf)(vc, vt)
     f = jax.jit(jax.vmap(ep.fundamental_matrix))(m1.corners, m2.corners)
+    ctxs = jax.jit(jax.vmap(lambda g: ep.make_context(a, g, tg.lines_by_direction)))(m1)
     stages = {
         "imaging (projection + noise)": (observe, (keys,)),
         "vanishing points": (vps, (m2.edge_samples,)),
         "F (eight-point)": (jax.vmap(ep.fundamental_matrix), (m1.corners, m2.corners)),
         "H∞ DLT": (hinf, (vc, vt)),
         "θ / axis": (jax.vmap(lambda x: ep.rotation_from_h_infinity(x, a)), (h,)),
-        "translation directions": (jax.vmap(lambda ff, hh, x, y: ep.translation_directions(ff, hh, a, x, y)), (f, h, m1.corners, m2.corners)),
-        "whole estimate (goal VPs given)": (
-            jax.vmap(lambda c, g, v: ep.estimate_vanishing(c, g, a, tg.lines_by_direction, v_target=v)), (m2, m1, vt)),
+        "translation directions": (
+            jax.vmap(lambda ff, hh, x, y: ep.translation_directions(ff, hh, a, x, y)),
+            (f, h, m1.corners, m2.corners),
+        ),
+        "goal context (once per trial)": (jax.vmap(lambda g: ep.make_context(a, g, tg.lines_by_direction)), (m1,)),
+        "whole estimate (context given)": (jax.vmap(ep.estimate_vanishing), (ctxs, m2, keys)),
     }
     print(f"batch {b}, {args.samples} samples/edge, JAX {jax.__version__} on {jax.devices()[0].device_kind}\n")
-    print("| stage | per second | µs per trial-step |" + (" FLOP | bytes accessed |\n|---|---|---|---|---|" if args.cost else "\n|---|---|---|"))
+    print(
+        "| stage | per second | µs per trial-step |"
+        + (" FLOP | bytes accessed |\n|---|---|---|---|---|" if args.cost else "\n|---|---|---|")
+    )
     for name, (fn, xs) in stages.items():
         fn = jax.jit(fn)
         extra = ""

@@ -31,9 +31,12 @@ if "xla_cpu_multi_thread_eigen" not in os.environ.get("XLA_FLAGS", ""):
     os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " --xla_cpu_multi_thread_eigen=false").strip()
 
 import jax  # noqa: E402
+import matplotlib
 import numpy as np
 
-from jvs import loop, outcomes, plotting, sampling, stability
+matplotlib.use("Agg")  # PNG files only; jvs.plotting keeps the importer's backend
+
+from jvs import loop, outcomes, plotting, sampling, stability, summary
 from jvs import sweep as sw
 from jvs.plants.kinematic import KinematicPlant
 
@@ -64,7 +67,9 @@ MAPS = {
 }
 
 LABELS = dict(
-    r_tilde_deg="R̃ angle (deg)", focal_scale="focal scale (A_est f / f)", pp_offset_px="principal-point offset (px)",
+    r_tilde_deg="R̃ angle (deg)",
+    focal_scale="focal scale (A_est f / f)",
+    pp_offset_px="principal-point offset (px)",
     noise_px="pixel noise σ (px)",
 )
 
@@ -84,27 +89,46 @@ def run_maps(args) -> None:
         for est in estimators:
             cfg = loop.LoopConfig(estimator=est, max_steps=args.max_steps)
             t0 = time.time()
-            m = sw.sweep(plant, scene, trials, cfg, chunk_size=args.chunk,
-                         out_dir=os.path.join(args.out, "chunks", f"{name}_{est}"), progress=not args.quiet)
+            m = sw.sweep(
+                plant,
+                scene,
+                trials,
+                cfg,
+                chunk_size=args.chunk,
+                block_size=args.block,
+                out_dir=os.path.join(args.out, "chunks", f"{name}_{est}"),
+                progress=not args.quiet,
+            )
             n = len(m["outcome"])
-            print(f"{name} {est}: {n} trials in {time.time() - t0:.1f} s; outcomes "
-                  f"{dict(zip(outcomes.NAMES, np.bincount(m['outcome'], minlength=len(outcomes.NAMES)).tolist()))}",
-                  flush=True)
-            summaries[est], metrics[est] = sw.grid_summary(m, params), m
-        plotting.heatmaps(summaries, LABELS[x.name], LABELS[y.name], os.path.join(args.out, f"map_{name}.png"),
-                          title=f"{name}: {args.per_cell} trials/cell, max {args.max_steps} steps")
+            print(
+                f"{name} {est}: {n} trials in {time.time() - t0:.1f} s; outcomes "
+                f"{dict(zip(outcomes.NAMES, np.bincount(m['outcome'], minlength=len(outcomes.NAMES)).tolist()))}",
+                flush=True,
+            )
+            summaries[est], metrics[est] = summary.grid_summary(m, params), m
+        plotting.heatmaps(
+            summaries,
+            LABELS[x.name],
+            LABELS[y.name],
+            os.path.join(args.out, f"map_{name}.png"),
+            title=f"{name}: {args.per_cell} trials/cell, max {args.max_steps} steps",
+        )
         plotting.margin_scatter(metrics, os.path.join(args.out, f"scatter_{name}.png"), title=name)
         with open(os.path.join(args.out, f"map_{name}.json"), "w") as fh:
-            json.dump({est: {k: np.asarray(v).tolist() for k, v in s.items()} for est, s in summaries.items()},
-                      fh)
+            json.dump({est: {k: np.asarray(v).tolist() for k, v in s.items()} for est, s in summaries.items()}, fh)
 
 
 # --------------------------------------------------------------------------- findings
 
 # Broad calibration errors; R̃Ã is positive definite for ~3/4 of these draws.
 BROAD = sampling.TrialDistribution(
-    focal_scale_x=(0.5, 2.0), focal_scale_y=(0.5, 2.0), skew_px=(-20.0, 20.0), pp_offset_px=(0.0, 150.0),
-    r_tilde_deg=(0.0, 120.0), t_tilde_mm=(0.0, 100.0), **START,
+    focal_scale_x=(0.5, 2.0),
+    focal_scale_y=(0.5, 2.0),
+    skew_px=(-20.0, 20.0),
+    pp_offset_px=(0.0, 150.0),
+    r_tilde_deg=(0.0, 120.0),
+    t_tilde_mm=(0.0, 100.0),
+    **START,
 )
 
 
@@ -119,10 +143,14 @@ def explain(row: dict, max_steps: int) -> str:
         if row["start_rot_deg"] > 170:
             return "θ near π: the rotation law's unstable equilibrium"
         if row["lyap_rate_max"] <= 1e-4:  # float32 round-off of L near the goal is ~1e-5 /s
-            return (f"step limit {max_steps}: L decreased at every step, still converging slowly "
-                    f"(final {row['rot_err_deg']:.2f} deg, {row['trans_err_mm']:.1f} mm)")
-        return (f"step limit {max_steps}: L increased somewhere (max rate {row['lyap_rate_max']:.3g}); "
-                f"final {row['rot_err_deg']:.2f} deg, {row['trans_err_mm']:.1f} mm")
+            return (
+                f"step limit {max_steps}: L decreased at every step, still converging slowly "
+                f"(final {row['rot_err_deg']:.2f} deg, {row['trans_err_mm']:.1f} mm)"
+            )
+        return (
+            f"step limit {max_steps}: L increased somewhere (max rate {row['lyap_rate_max']:.3g}); "
+            f"final {row['rot_err_deg']:.2f} deg, {row['trans_err_mm']:.1f} mm"
+        )
     if o == "degenerate":
         return "the estimator returned a degenerate estimate"
     if o == "nonfinite":
@@ -138,8 +166,11 @@ def run_findings(args) -> None:
     scene = loop.default_scene()
     n_draw = int(1.45 * (args.n_pd + args.n_out)) + 1000
     trials, params = sampling.sample(BROAD, scene, n_draw, seed=args.seed)
-    margin = np.asarray(jax.vmap(stability.theorem1_margin, in_axes=(None, 0, 0))(
-        scene.camera.a, trials.calibration.a_est, trials.calibration.r_tilde))
+    margin = np.asarray(
+        jax.vmap(stability.theorem1_margin, in_axes=(None, 0, 0))(
+            scene.camera.a, trials.calibration.a_est, trials.calibration.r_tilde
+        )
+    )
     pd_idx, out_idx = np.nonzero(margin > 0)[0][: args.n_pd], np.nonzero(margin <= 0)[0][: args.n_out]
     if pd_idx.size < args.n_pd or out_idx.size < args.n_out:
         raise SystemExit(f"drew too few: {pd_idx.size} PD, {out_idx.size} outside")
@@ -148,13 +179,21 @@ def run_findings(args) -> None:
     params = {k: v[idx] for k, v in params.items()}
     cfg = loop.LoopConfig(estimator=args.estimator, max_steps=args.max_steps)
     t0 = time.time()
-    m = sw.sweep(KinematicPlant(), scene, trials, cfg, chunk_size=args.chunk,
-                 out_dir=os.path.join(args.out, "chunks"), progress=not args.quiet)
+    m = sw.sweep(
+        KinematicPlant(),
+        scene,
+        trials,
+        cfg,
+        chunk_size=args.chunk,
+        block_size=args.block,
+        out_dir=os.path.join(args.out, "chunks"),
+        progress=not args.quiet,
+    )
     wall = time.time() - t0
     pd = m["margin"] > 0
     names = outcomes.NAMES
     count = lambda sel: dict(zip(names, np.bincount(m["outcome"][sel], minlength=len(names)).tolist()))  # noqa: E731
-    rows = sw.failures(m, params)
+    rows = summary.failures(m, params)
     for r in rows:
         r["pd"] = bool(r["margin"] > 0)
         r["explanation"] = explain(r, args.max_steps)
@@ -166,8 +205,15 @@ def run_findings(args) -> None:
         if sel.any():
             lo = bins[b - 1] if b > 0 else -np.inf
             hi = bins[b] if b < len(bins) else np.inf
-            by_bin.append(dict(margin_lo=lo, margin_hi=hi, n=int(sel.sum()),
-                               convergence_rate=float(np.mean(m["outcome"][sel] == 0)), outcomes=count(sel)))
+            by_bin.append(
+                dict(
+                    margin_lo=lo,
+                    margin_hi=hi,
+                    n=int(sel.sum()),
+                    convergence_rate=float(np.mean(m["outcome"][sel] == 0)),
+                    outcomes=count(sel),
+                )
+            )
     pd_fail = [r for r in rows if r["pd"]]
     reasons: dict[str, int] = {}
     for r in pd_fail:
@@ -175,10 +221,20 @@ def run_findings(args) -> None:
         reasons[key] = reasons.get(key, 0) + 1
     conv = m["outcome"] == 0
     report = dict(
-        estimator=args.estimator, max_steps=args.max_steps, dt=cfg.dt, seed=args.seed, n_total=int(idx.size),
-        n_pd=int(pd.sum()), n_outside=int((~pd).sum()), wall_s=wall, devices=[str(d) for d in jax.devices()],
-        outcomes_pd=count(pd), outcomes_outside=count(~pd), pd_failure_reasons=reasons,
-        pd_convergence_rate=float(np.mean(conv[pd])), outside_convergence_rate=float(np.mean(conv[~pd])),
+        estimator=args.estimator,
+        max_steps=args.max_steps,
+        dt=cfg.dt,
+        seed=args.seed,
+        n_total=int(idx.size),
+        n_pd=int(pd.sum()),
+        n_outside=int((~pd).sum()),
+        wall_s=wall,
+        devices=[str(d) for d in jax.devices()],
+        outcomes_pd=count(pd),
+        outcomes_outside=count(~pd),
+        pd_failure_reasons=reasons,
+        pd_convergence_rate=float(np.mean(conv[pd])),
+        outside_convergence_rate=float(np.mean(conv[~pd])),
         pd_converged_steps_q50_q99=_q(m["steps"][conv & pd], [0.5, 0.99]),
         pd_converged_rot_err_deg_q50_q99=_q(m["rot_err_deg"][conv & pd], [0.5, 0.99]),
         pd_converged_trans_err_mm_q50_q99=_q(m["trans_err_mm"][conv & pd], [0.5, 0.99]),
@@ -193,12 +249,15 @@ def run_findings(args) -> None:
             w = csv.DictWriter(fh, fieldnames=list(rows[0]))
             w.writeheader()
             w.writerows(rows)
-    plotting.margin_scatter({args.estimator: m}, os.path.join(args.out, "scatter.png"),
-                            title=f"{idx.size} noise-free trials")
+    plotting.margin_scatter(
+        {args.estimator: m}, os.path.join(args.out, "scatter.png"), title=f"{idx.size} noise-free trials"
+    )
     print(json.dumps({k: v for k, v in report.items() if k != "by_margin"}, indent=1))
     for b in by_bin:
-        print(f"margin [{b['margin_lo']:+.2f}, {b['margin_hi']:+.2f}): n={b['n']:6d} conv={b['convergence_rate']:.4f} "
-              f"{ {k: v for k, v in b['outcomes'].items() if v} }")
+        print(
+            f"margin [{b['margin_lo']:+.2f}, {b['margin_hi']:+.2f}): n={b['n']:6d} conv={b['convergence_rate']:.4f} "
+            f"{ {k: v for k, v in b['outcomes'].items() if v} }"
+        )
     for r in pd_fail[:50]:
         print(f"PD failure #{r['index']}: margin {r['margin']:.3f}: {r['explanation']}")
     print(f"{len(pd_fail)} PD failures in total (all in failures.csv)")
@@ -214,12 +273,22 @@ def recheck(args, scene, trials, params, m, pd) -> None:
     sub = jax.tree.map(lambda leaf: leaf[sel], trials)
     cfg = loop.LoopConfig(estimator=args.estimator, max_steps=args.recheck_steps)
     t0 = time.time()
-    r = sw.sweep(KinematicPlant(), scene, sub, cfg, chunk_size=min(args.chunk, 1024),
-                 out_dir=os.path.join(args.out, f"recheck_{args.recheck_steps}"), progress=not args.quiet)
+    r = sw.sweep(
+        KinematicPlant(),
+        scene,
+        sub,
+        cfg,
+        chunk_size=min(args.chunk, 1024),
+        block_size=args.block,
+        out_dir=os.path.join(args.out, f"recheck_{args.recheck_steps}"),
+        progress=not args.quiet,
+    )
     names = outcomes.NAMES
     conv = r["outcome"] == outcomes.CONVERGED
     rep = dict(
-        n=int(sel.size), max_steps=args.recheck_steps, wall_s=time.time() - t0,
+        n=int(sel.size),
+        max_steps=args.recheck_steps,
+        wall_s=time.time() - t0,
         outcomes=dict(zip(names, np.bincount(r["outcome"], minlength=len(names)).tolist())),
         converged_steps_q50_q99_max=_q(r["steps"][conv], [0.5, 0.99, 1.0]),
         margin_of_still_failing=_q(r["margin"][~conv], [0.0, 0.5, 1.0]),
@@ -236,15 +305,17 @@ def main(argv=None) -> None:
     ap.add_argument("--out", required=True)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--max-steps", type=int, default=400)
-    ap.add_argument("--chunk", type=int, default=2048)
+    ap.add_argument("--chunk", type=int, default=2048, help="trials per chunk file")
+    ap.add_argument("--block", type=int, default=sw.BLOCK_SIZE, help="trials per device in one compiled call")
     ap.add_argument("--quiet", action="store_true")
     ap.add_argument("--n", type=int, default=9, help="maps: grid values per axis")
     ap.add_argument("--per-cell", type=int, default=8, help="maps: trials per cell")
     ap.add_argument("--only", nargs="*", choices=tuple(MAPS), help="maps: which maps")
     ap.add_argument("--n-pd", type=int, default=100_000, help="findings: trials with R̃Ã PD")
     ap.add_argument("--n-out", type=int, default=10_000, help="findings: trials outside the PD set")
-    ap.add_argument("--recheck-steps", type=int, default=0,
-                    help="findings: rerun PD step-limit trials with this many steps")
+    ap.add_argument(
+        "--recheck-steps", type=int, default=0, help="findings: rerun PD step-limit trials with this many steps"
+    )
     ap.add_argument("--estimator", default="oracle", choices=("vanishing", "essential", "oracle"))
     args = ap.parse_args(argv)
     os.makedirs(args.out, exist_ok=True)

@@ -28,13 +28,27 @@ def test_numpy_baseline_matches_jvs(set_index):
     tg = scene.target
     for i in range(2):
         out = nb.run_trial(
-            np.asarray(scene.camera.a, np.float64), scene.camera.width, scene.camera.height,
-            np.asarray(tg.corners, np.float64), np.asarray(tg.edge_samples(4), np.float64), tg.lines_by_direction,
-            np.asarray(scene.goal_camera.rot, np.float64), np.asarray(scene.goal_camera.trans, np.float64),
-            np.asarray(trials.calibration.a_est[i], np.float64), np.asarray(trials.calibration.r_tilde[i], np.float64),
-            np.asarray(trials.calibration.t_tilde[i], np.float64), np.asarray(trials.start.rot[i], np.float64),
-            np.asarray(trials.start.trans[i], np.float64), 0.0, i, float(gains.k_omega), float(gains.k_v),
-            cfg.max_steps, cfg.dt, cfg.stop_d_px, np.pi,
+            np.asarray(scene.camera.a, np.float64),
+            scene.camera.width,
+            scene.camera.height,
+            np.asarray(tg.corners, np.float64),
+            np.asarray(tg.edge_samples(4), np.float64),
+            tg.lines_by_direction,
+            np.asarray(scene.goal_camera.rot, np.float64),
+            np.asarray(scene.goal_camera.trans, np.float64),
+            np.asarray(trials.calibration.a_est[i], np.float64),
+            np.asarray(trials.calibration.r_tilde[i], np.float64),
+            np.asarray(trials.calibration.t_tilde[i], np.float64),
+            np.asarray(trials.start.rot[i], np.float64),
+            np.asarray(trials.start.trans[i], np.float64),
+            0.0,
+            i,
+            float(gains.k_omega),
+            float(gains.k_v),
+            cfg.max_steps,
+            cfg.dt,
+            cfg.stop_d_px,
+            np.pi,
         )
         assert out[0] == int(res.outcome[i])
         assert abs(out[1] - int(res.steps[i])) <= 1  # the stop step may differ by one at the threshold
