@@ -2,6 +2,7 @@
 
     python experiments/image_noise.py errors --reps 20 > /tmp/image_errors.md
     python experiments/image_noise.py speed > /tmp/image_speed.md
+    python experiments/image_noise.py capture > /tmp/image_capture.md
 
 ``errors``: for PSF σ ∈ {0.5, 1, 2} px, photometric noise σ ∈ {0, 0.01, 0.03} of full scale and
 8-bit quantisation off/on, at the goal pose and four displaced poses of the default scene (f = 500
@@ -23,6 +24,8 @@ A last block tracks noise-free images from the independent supersampled referenc
 (``render.render_reference``) at the goal pose: the tracker's error when the image is not the
 closed form it models.
 
+``capture``: the valid fraction and corner error when the prediction is off by 2–14 px.
+
 ``speed``: wall time and compiled memory per image of ``render`` (640 × 480, float32), alone and
 with the tracker, batch 1 and vmapped batch 8, with noise and with lens distortion.
 """
@@ -30,6 +33,7 @@ with the tracker, batch 1 and vmapped batch 8, with noise and with lens distorti
 from __future__ import annotations
 
 import argparse
+import os
 import platform
 import time
 
@@ -244,7 +248,14 @@ def speed_table(n: int) -> str:
         def rend_track(p, k, rend=rend):
             return tracking.track(rend(p, k), prev, target, S)
 
-        for label, fn in (("render", rend), ("render + track", rend_track)):
+        def observe(p, k, opts=opts, use_key=use_key):
+            return tracking.observe_image(scene.camera, p, target, prev, k if use_key else None, opts, S)
+
+        for label, fn in (
+            ("render", rend),
+            ("track(render_image)", rend_track),
+            ("observe_image (profiles' pixels only)", observe),
+        ):
             for batch in (1, 8):
                 if batch == 1:
                     f = jax.jit(fn)
@@ -257,7 +268,8 @@ def speed_table(n: int) -> str:
                 print(rows[-1], flush=True)
     head = (
         f"640 × 480, float32, 6 rectangles (24 edges), PSF σ = 1 px, {S} samples per edge; JAX {jax.__version__}"
-        f" on {jax.default_backend()} ({platform.machine()}); mean of {n} calls after compilation."
+        f" on {jax.default_backend()} ({platform.machine()}); mean of {n} calls after compilation; load average"
+        f" {os.getloadavg()[0]:.1f} at the end (the machine is shared: times are upper bounds)."
     )
     return "\n".join(
         [
@@ -270,6 +282,36 @@ def speed_table(n: int) -> str:
     )
 
 
+def capture_table(trials: int, seed: int) -> str:
+    """Valid fraction and corner error against the prediction's offset (the capture range)."""
+    scene = loop.default_scene(dtype=jnp.float32)
+    target = scene.target
+    n_e = len(target.edges)
+    truth = render.project(scene.camera, scene.goal_camera, target.corners)[0]
+
+    def one(key, offset):
+        k_img, k_dir = jax.random.split(key)
+        img = render.render(scene.camera, scene.goal_camera, target, psf_sigma_px=1.0, noise_sigma=0.01, key=k_img)
+        ang = jax.random.uniform(k_dir, (), jnp.float32, 0.0, 2.0 * np.pi)
+        shift = offset * jnp.stack([jnp.cos(ang), jnp.sin(ang)])
+        prev = cam.Measurement(truth + shift, jnp.zeros((n_e, S, 2), jnp.float32), jnp.array(True))
+        m = tracking.track(img, prev, target, S)
+        return m.valid, jnp.max(jnp.abs(m.corners - truth))
+
+    f = jax.jit(jax.vmap(one, in_axes=(0, None)))
+    rows = ["| prediction offset (px) | valid | corner max error, valid tracks (px) |", "|---|---|---|"]
+    for off in (2, 4, 6, 8, 10, 12, 14):
+        keys = jax.random.split(jax.random.fold_in(jax.random.key(seed), off), trials)
+        valid, err = (np.asarray(x) for x in f(keys, jnp.float32(off)))
+        worst = f"{err[valid].max():.3f}" if valid.any() else "—"
+        rows.append(f"| {off} | {valid.mean():.2f} | {worst} |")
+    head = (
+        f"Goal pose, PSF σ = 1 px, noise 0.01, all corners of the prediction shifted by the offset in one random"
+        f" direction, {trials} images per row, default TrackOptions {tracking.TrackOptions()}."
+    )
+    return "\n".join([head, "", *rows])
+
+
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     sub = p.add_subparsers(dest="cmd", required=True)
@@ -277,6 +319,9 @@ def main(argv=None):
     e.add_argument("--reps", type=int, default=20)
     e.add_argument("--poses", type=int, default=4, help="displaced poses besides the goal")
     e.add_argument("--seed", type=int, default=0)
+    c = sub.add_parser("capture")
+    c.add_argument("--trials", type=int, default=50)
+    c.add_argument("--seed", type=int, default=0)
     s = sub.add_parser("speed")
     s.add_argument("--n", type=int, default=10)
     args = p.parse_args(argv)
@@ -284,6 +329,8 @@ def main(argv=None):
         if args.reps < 2:
             raise SystemExit(f"--reps must be ≥ 2 (whiteness needs repetitions), got {args.reps}")
         print("\n" + errors_table(args.reps, args.poses, args.seed))
+    elif args.cmd == "capture":
+        print("\n" + capture_table(args.trials, args.seed))
     else:
         print("\n" + speed_table(args.n))
 

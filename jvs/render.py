@@ -336,19 +336,26 @@ def _edge_lines(poly: jax.Array) -> tuple[jax.Array, jax.Array]:
     return normal, offset
 
 
-def coverage(camera: Camera, cam_pose: lie.Pose, target: Target, psf_sigma_px, lens: Lens | None = None) -> jax.Array:
-    """Blurred, pixel-integrated coverage of the union of the target's rectangles.
+def coverage_at(
+    camera: Camera,
+    cam_pose: lie.Pose,
+    target: Target,
+    psf_sigma_px,
+    points: jax.Array,
+    lens: Lens | None = None,
+) -> jax.Array:
+    """Blurred, pixel-integrated coverage of the union of the rectangles at given pixel centres.
 
     Args:
-      camera: the true camera (A, width W, height H).
+      camera: the true camera (A).
       cam_pose: pose of the camera in the world (target) frame.
       target: a rectangle target (:func:`quads` layout).
       psf_sigma_px: () Gaussian PSF standard deviation (px).
+      points: (..., 2) observed pixel coordinates ``(u, v)`` of the pixel centres to shade.
       lens: distortion, or None.
 
     Returns:
-      (H, W) coverage in [0, 1] (1 = inside a rectangle), ``image[r, c]`` centred at
-      ``(c + 0.5, r + 0.5)``.
+      (...) coverage in [0, 1] (1 = inside a rectangle).
     """
     dtype = camera.a.dtype
     idx = np.asarray(quads(target))  # (M, 4) static
@@ -360,30 +367,22 @@ def coverage(camera: Camera, cam_pose: lie.Pose, target: Target, psf_sigma_px, l
     poly = ideal[idx]  # (M, 4, 2) ideal pixels
     quad_ok = jnp.all(in_front[idx], axis=1)  # (M,)
     normal, offset = _edge_lines(poly)
+    nx, ny = normal[..., 0], normal[..., 1]  # (M, 4)
 
     sigma_eff = jnp.sqrt(jnp.asarray(psf_sigma_px, dtype) ** 2 + PIXEL_BOX_VAR)
-    u = jnp.arange(camera.width, dtype=dtype) + PIXEL_CENTER
-    v = jnp.arange(camera.height, dtype=dtype) + PIXEL_CENTER
+    pts = points.astype(dtype)
     if lens is None:
-        # Signed distances are affine in (u, v): an outer sum, (H, W, M, 4).
-        d = (
-            u[None, :, None, None] * normal[None, None, :, :, 0]
-            + v[:, None, None, None] * normal[None, None, :, :, 1]
-            - offset[None, None]
-        )
+        d = pts[..., 0, None, None] * nx + pts[..., 1, None, None] * ny - offset  # (..., M, 4)
     else:
-        grid = jnp.stack(jnp.meshgrid(u, v, indexing="xy"), axis=-1)  # (H, W, 2) observed pixels
-        xy = undistort_normalised(lens, _to_normalised(camera.a, grid))
-        ideal_grid = _to_pixels(camera.a, xy)
-        nx, ny = normal[None, None, :, :, 0], normal[None, None, :, :, 1]  # (1, 1, M, 4)
-        d_ideal = ideal_grid[..., 0, None, None] * nx + ideal_grid[..., 1, None, None] * ny - offset[None, None]
+        xy = undistort_normalised(lens, _to_normalised(camera.a, pts))
+        ideal_pts = _to_pixels(camera.a, xy)
+        d_ideal = ideal_pts[..., 0, None, None] * nx + ideal_pts[..., 1, None, None] * ny - offset
         # d_observed ≈ d_ideal / ‖∇_observed d_ideal‖ with ∇ = M⁻ᵀ n, M = A₂ D A₂⁻¹ the Jacobian of
         # ideal → observed pixels (A₂ the upper-left 2×2 of A, D that of distort_normalised). The
         # zero set (the edge) is exact; the rescaling only sets the blur width in observed pixels.
         a2 = camera.a[:2, :2]
-        dj = distortion_jacobian(lens, xy)  # (H, W, 2, 2)
-        # M = A₂ D A₂⁻¹ has the inverse transpose M⁻ᵀ = A₂⁻ᵀ D⁻ᵀ A₂ᵀ; with ∇ = M⁻ᵀ n:
-        # w = A₂ᵀ n (per edge), then D⁻ᵀ w (per pixel), then A₂⁻ᵀ (constant).
+        dj = distortion_jacobian(lens, xy)  # (..., 2, 2)
+        # M⁻ᵀ = A₂⁻ᵀ D⁻ᵀ A₂ᵀ: w = A₂ᵀ n (per edge), then D⁻ᵀ w (per point), then A₂⁻ᵀ (constant).
         wx = a2[0, 0] * nx
         wy = a2[0, 1] * nx + a2[1, 1] * ny
         det = dj[..., 0, 0] * dj[..., 1, 1] - dj[..., 0, 1] * dj[..., 1, 0]
@@ -397,9 +396,67 @@ def coverage(camera: Camera, cam_pose: lie.Pose, target: Target, psf_sigma_px, l
         gx = zx / a2[0, 0]
         gy = -a2[0, 1] / (a2[0, 0] * a2[1, 1]) * zx + zy / a2[1, 1]
         d = d_ideal * jax.lax.rsqrt(jnp.maximum(gx * gx + gy * gy, 1e-12))
-    cov = jnp.prod(_phi(d / sigma_eff), axis=-1)  # (H, W, M): product of half-planes
-    cov = jnp.where(quad_ok[None, None, :], cov, 0.0)
+    cov = jnp.prod(_phi(d / sigma_eff), axis=-1)  # (..., M): product of half-planes
+    cov = jnp.where(quad_ok, cov, 0.0)
     return 1.0 - jnp.prod(1.0 - cov, axis=-1)
+
+
+def pixel_grid(camera: Camera) -> jax.Array:
+    """(H, W, 2) pixel centres ``(c + 0.5, r + 0.5)`` of the whole image."""
+    dtype = camera.a.dtype
+    u = jnp.arange(camera.width, dtype=dtype) + PIXEL_CENTER
+    v = jnp.arange(camera.height, dtype=dtype) + PIXEL_CENTER
+    return jnp.stack(jnp.meshgrid(u, v, indexing="xy"), axis=-1)
+
+
+def coverage(camera: Camera, cam_pose: lie.Pose, target: Target, psf_sigma_px, lens: Lens | None = None) -> jax.Array:
+    """:func:`coverage_at` every pixel: (H, W), ``image[r, c]`` centred at ``(c + 0.5, r + 0.5)``."""
+    return coverage_at(camera, cam_pose, target, psf_sigma_px, pixel_grid(camera), lens)
+
+
+def _shade(cov: jax.Array, options: RenderOptions, noise: jax.Array | None) -> jax.Array:
+    """Coverage → intensity, pointwise: levels, photometric noise, [0, 1] clip, 8-bit rounding."""
+    dtype = cov.dtype
+    black = jnp.asarray(options.black, dtype)
+    white = jnp.asarray(options.white, dtype)
+    img = white - (white - black) * cov
+    if noise is not None:
+        img = img + jnp.asarray(options.noise_sigma, dtype) * noise
+    img = jnp.clip(img, 0.0, 1.0)
+    if options.quantize:
+        q = jnp.round(img * 255.0) / 255.0
+        img = img + jax.lax.stop_gradient(q - img)  # straight-through: value q, gradient of img
+    return img
+
+
+def sample_pixels(
+    camera: Camera,
+    cam_pose: lie.Pose,
+    target: Target,
+    options: RenderOptions,
+    key: jax.Array | None,
+    rows: jax.Array,
+    cols: jax.Array,
+) -> jax.Array:
+    """The values ``render_image(camera, cam_pose, target, options, key)[rows, cols]``, computed
+    at those pixels only (the tracker reads a few thousand of the 307,200).
+
+    The photometric noise is still drawn for the whole image (the same draw as
+    :func:`render_image`, so the values agree), then gathered.
+
+    Args:
+      rows, cols: integer arrays of one shape (...), inside the image.
+
+    Returns:
+      (...) intensities.
+    """
+    dtype = camera.a.dtype
+    pts = jnp.stack([cols.astype(dtype) + PIXEL_CENTER, rows.astype(dtype) + PIXEL_CENTER], axis=-1)
+    cov = coverage_at(camera, cam_pose, target, options.psf_sigma_px, pts, options.lens)
+    noise = None
+    if key is not None:
+        noise = jax.random.normal(key, (camera.height, camera.width), dtype)[rows, cols]
+    return _shade(cov, options, noise)
 
 
 def render_image(
@@ -420,18 +477,11 @@ def render_image(
       ``camera.a``, the target corners and the array fields of ``options`` (through the 8-bit
       rounding by a straight-through estimator; not where the [0, 1] clip is active).
     """
-    dtype = camera.a.dtype
     cov = coverage(camera, cam_pose, target, options.psf_sigma_px, options.lens)
-    black = jnp.asarray(options.black, dtype)
-    white = jnp.asarray(options.white, dtype)
-    img = white - (white - black) * cov
+    noise = None
     if key is not None:
-        img = img + jnp.asarray(options.noise_sigma, dtype) * jax.random.normal(key, img.shape, dtype)
-    img = jnp.clip(img, 0.0, 1.0)
-    if options.quantize:
-        q = jnp.round(img * 255.0) / 255.0
-        img = img + jax.lax.stop_gradient(q - img)  # straight-through: value q, gradient of img
-    return img
+        noise = jax.random.normal(key, cov.shape, cov.dtype)
+    return _shade(cov, options, noise)
 
 
 def render(

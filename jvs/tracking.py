@@ -275,31 +275,59 @@ def track_details(
     """
     if image.ndim != 2:
         raise ValueError(f"image must be (H, W), got shape {image.shape}")
+    return track_sampled(
+        lambda r, c: image[r, c], image.shape, prev.corners.astype(image.dtype), target, samples_per_edge, options
+    )
+
+
+def track_sampled(
+    sample,
+    shape: tuple[int, int],
+    prev_corners: jax.Array,
+    target: Target,
+    samples_per_edge: int,
+    options: TrackOptions = TrackOptions(),
+) -> TrackResult:
+    """:func:`track_details` on an image given as a function of pixel indices.
+
+    The tracker reads only its profiles' pixels; with ``sample`` a closed-form renderer
+    (:func:`jvs.render.sample_pixels`) only those pixels are ever computed, in every pass.
+
+    Args:
+      sample: ``sample(rows, cols) -> values``: int32 index arrays of one shape (...) to (...)
+        intensities, ``image[rows, cols]``.
+      shape: static ``(H, W)``.
+      prev_corners: (N, 2) predicted corners (pixels); its dtype is the computation's.
+      target, samples_per_edge, options: as in :func:`track_details`.
+
+    Returns:
+      :class:`TrackResult`.
+    """
     if int(samples_per_edge) < 2:
         raise ValueError(f"samples_per_edge must be ≥ 2, got {samples_per_edge!r}")
+    if len(shape) != 2 or min(shape) < 1:
+        raise ValueError(f"shape must be (H, W), got {shape!r}")
     n_corners = int(target.corners.shape[0])
-    if prev.corners.shape != (n_corners, 2):
-        raise ValueError(f"prev.corners must be ({n_corners}, 2), got {prev.corners.shape}")
+    if prev_corners.shape != (n_corners, 2):
+        raise ValueError(f"prev corners must be ({n_corners}, 2), got {prev_corners.shape}")
     render.quads(target)  # validates the rectangle layout
     _corner_edges(target)
-    dtype = image.dtype
     s_count = int(samples_per_edge)
-
-    pred = jax.lax.stop_gradient(prev.corners.astype(dtype))  # the prediction is a constant
+    pred = jax.lax.stop_gradient(prev_corners)  # the prediction is a constant
     for _ in range(options.passes):
-        res = _track_pass(image, pred, target, s_count, options)
+        res = _track_pass(sample, tuple(int(x) for x in shape), pred, target, s_count, options)
         # Corners of a failed pass fall back to its prediction, so this stays a sane prediction.
         pred = res.measurement.corners
     return res
 
 
-def _track_pass(image: jax.Array, pred: jax.Array, target: Target, s_count: int, options: TrackOptions) -> TrackResult:
-    """One pass of the tracker from predicted corners ``pred`` (N, 2); see :func:`track_details`."""
+def _track_pass(sample, shape, pred: jax.Array, target: Target, s_count: int, options: TrackOptions) -> TrackResult:
+    """One pass of the tracker from predicted corners ``pred`` (N, 2); see :func:`track_sampled`."""
     quad_idx = np.asarray(render.quads(target))
     edges = np.asarray(target.edges, dtype=np.int32)
     corner_edges = _corner_edges(target)
-    dtype = image.dtype
-    h, w = image.shape
+    dtype = pred.dtype
+    h, w = shape
     big_l = options.search_px
     # Outward normals from the predicted polygons' orientation (shoelace sign).
     poly = pred[quad_idx]  # (M, 4, 2)
@@ -346,7 +374,7 @@ def _track_pass(image: jax.Array, pred: jax.Array, target: Target, s_count: int,
     inside = jnp.all((cols >= 0) & (cols <= w - 1) & (rows >= 0) & (rows <= h - 1), axis=-1)
     ci = jnp.clip(cols, 0, w - 1).astype(jnp.int32)
     ri = jnp.clip(rows, 0, h - 1).astype(jnp.int32)
-    profiles = image[ri, ci]  # (E, S, 2L+1), dark to light
+    profiles = sample(ri, ci).astype(dtype)  # (E, S, 2L+1), dark to light
 
     t0, _, b, wid, ok = jax.vmap(jax.vmap(lambda p: _fit_step(p, options)))(profiles)
     located = jnp.stack([base_u + step_u * t0, base_v + step_v * t0], axis=-1)  # (E, S, 2)
@@ -416,8 +444,11 @@ def observe_image(
 
     Returns:
       :class:`jvs.camera.Measurement` with corners (N, 2), edge_samples (E, S, 2), valid ().
-      Under ``jit``, a noise-free render fused with the tracker evaluates only the pixels the
-      profiles read (XLA fuses the closed-form image into the gather).
+      Equal to ``track(render_image(...), ...)``, but the closed form is evaluated only at the
+      pixels the profiles read (:func:`track_sampled`); the noise is still drawn for the whole
+      image.
     """
-    img = render.render_image(camera, cam_pose, target, render_options, key)
-    return track(img, prev, target, samples_per_edge, options)
+    dtype = camera.a.dtype
+    sample = lambda r, c: render.sample_pixels(camera, cam_pose, target, render_options, key, r, c)  # noqa: E731
+    shape = (camera.height, camera.width)
+    return track_sampled(sample, shape, prev.corners.astype(dtype), target, samples_per_edge, options).measurement
