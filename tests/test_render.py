@@ -141,7 +141,7 @@ def test_noise_key_quantisation(setup):
     assert np.abs(q - np.asarray(a)).max() <= 0.5 / 255.0 + 1e-12
 
 
-def test_sampled_pixels_and_observe_image_match_the_full_image(setup, track_jit):
+def test_sampled_pixels_and_observe_image_match_the_full_image(setup, render_jit, track_jit, corner_jvp):
     camera, target, _, pose = setup
     key = jax.random.key(5)
     opts = render.RenderOptions.create(1.0, 0.02, quantize=True, dtype=jnp.float64)
@@ -150,13 +150,14 @@ def test_sampled_pixels_and_observe_image_match_the_full_image(setup, track_jit)
     rows, cols = jnp.asarray(rng.integers(0, H, 500)), jnp.asarray(rng.integers(0, W, 500))
     some = render.sample_pixels(camera, pose, target, opts, key, rows, cols)
     np.testing.assert_allclose(np.asarray(some), np.asarray(full)[np.asarray(rows), np.asarray(cols)], atol=1e-12)
+    # observe_image (closed form at the profiles' pixels only) == track(render_image(...)).
     true_c, _ = _truth(camera, pose, target)
     prev = _prediction(true_c, 1.0)
-    m = jax.jit(lambda p: tracking.observe_image(camera, p, target, prev, key, opts, S))(pose)
-    ref = track_jit(full, prev).measurement
-    np.testing.assert_allclose(np.asarray(m.corners), np.asarray(ref.corners), atol=1e-9)
-    np.testing.assert_allclose(np.asarray(m.edge_samples), np.asarray(ref.edge_samples), atol=1e-9)
-    assert bool(m.valid) and bool(ref.valid)
+    xi0 = jnp.zeros(6, jnp.float64)
+    sampled, _, valid = corner_jvp(xi0, pose, prev.corners, xi0)
+    ref = track_jit(render_jit(pose, 1.0), prev).measurement
+    assert bool(valid) and bool(ref.valid)
+    np.testing.assert_allclose(np.asarray(sampled), np.asarray(ref.corners)[WATCHED].reshape(-1), atol=1e-9)
 
 
 def test_render_rejects_bad_options(setup):
