@@ -391,8 +391,11 @@ def _worst_case_args(p):
 
 def _cmd_config(args) -> int:
     """Print the resolved config of a command: every key it reads, defaults spelled out."""
+    overrides = list(args.overrides)
+    if args.config and "=" in args.config and not os.path.exists(args.config):  # no file: an override
+        args.config, overrides = None, [args.config, *overrides]
     data = cfgmod.read_yaml(args.config) if args.config else {}
-    cfg = cfgmod.from_dict(data, list(args.overrides), args.for_command)
+    cfg = cfgmod.from_dict(data, overrides, args.for_command)
     print(yaml.safe_dump(_resolved(cfg, args.for_command), sort_keys=False), end="")
     return 0
 

@@ -200,13 +200,15 @@ def _gains_fields(law: str, given: dict) -> dict:
     for k, v in given.items():
         key = f"control.{k}"
         if k not in out:
-            _fail(key, f"unknown gain of law {law!r} (known: {', '.join(out)})")
+            hint = f"; moved to {MOVED[key]}" if key in MOVED else ""
+            _fail(key, f"unknown gain of law {law!r} (known: {', '.join(out)}){hint}")
         if isinstance(out[k], float):
             if not (_is_number(v) and np.isfinite(v) and v > 0):
                 _fail(key, f"must be a number > 0, got {v!r}")
             out[k] = float(v)
         elif type(v) is not type(out[k]):
-            _fail(key, f"must be a {type(out[k]).__name__}, got {v!r}")
+            rule = "true or false" if isinstance(out[k], bool) else f"a {type(out[k]).__name__}"
+            _fail(key, f"must be {rule}, got {v!r}")
         else:
             out[k] = v
     try:  # the gains' own checks (e.g. IBVS's interaction)

@@ -172,7 +172,8 @@ def search(
     def step(u, state):
         (_, aux), g = grad_fn(u)
         g = jnp.where(jnp.isfinite(g), g, 0.0)
-        updates, state = opt.update(g, state, u)
+        with jax.numpy_dtype_promotion("standard"):  # optax mixes Python floats and int32 counts
+            updates, state = opt.update(g, state, u)
         return optax.apply_updates(u, updates), state, aux
 
     u = jax.random.uniform(jax.random.PRNGKey(seed), (n_starts, len(PARAMS)), dtype, -1.0, 1.0) * 0.5
@@ -183,7 +184,7 @@ def search(
     history = []
     for _ in range(iterations):
         new_u, state, (value, margin, outcome) = step(u, state)
-        ok = (~pd_only | (margin > 0)) & (value > best_v)
+        ok = ((margin > 0) | (not pd_only)) & (value > best_v)  # pd_only: keep iterates inside the PD set
         best_u = jnp.where(ok[:, None], u, best_u)
         best_v = jnp.where(ok, value, best_v)
         best_m = jnp.where(ok, margin, best_m)

@@ -323,7 +323,7 @@ def test_results_do_not_depend_on_chunk_size_vanishing(scene):
     dist = sampling.TrialDistribution(focal_scale_x=(0.7, 1.4), r_tilde_deg=(0.0, 40.0), noise_px=(0.0, 0.3),
                                       start_rot_deg=(2.0, 8.0), start_trans_mm=(5.0, 30.0))
     trials, _ = sampling.sample(dist, scene, 13, seed=11)
-    cfg = loop.LoopConfig(estimator="vanishing", max_steps=40, early_exit=True)
+    cfg = loop.LoopConfig(estimator="vanishing", max_steps=60, stop_d_px=15.0, stop_theta_deg=180.0, early_exit=True)
     runs = [_sweep(KinematicPlant(), scene, trials, cfg, chunk_size=c, progress=False) for c in (3, 5, 13)]
     assert len(set(runs[0]["steps"].tolist())) > 1  # trials that stop at different steps
     for other in runs[1:]:
