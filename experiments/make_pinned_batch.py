@@ -1,10 +1,18 @@
-"""Make tests/data/pinned_64.npz with the pre-refactor code (session 3, before issue 11)."""
+"""Make tests/data/pinned_64.npz with the pre-refactor code (session 3, before issue 11).
+
+It uses the API of commit 6b3a94e (check that out to rerun it: ``git worktree add /tmp/before
+6b3a94e && cd /tmp/before && python experiments/make_pinned_batch.py``); tests/test_pinned.py
+holds today's code to its output.
+"""
 import jax
+
 jax.config.update("jax_enable_x64", True)
-import jax.numpy as jnp, numpy as np
+import jax.numpy as jnp
+import numpy as np
+
 from jvs import loop, sampling
-from jvs.plants.kinematic import KinematicPlant
 from jvs.plants import arm
+from jvs.plants.kinematic import KinematicPlant
 
 scene = loop.default_scene(dtype=jnp.float64)
 dist = sampling.TrialDistribution(focal_scale_x=(0.7, 1.4), skew_px=(-5, 5), pp_offset_px=(0, 40),
