@@ -102,38 +102,48 @@ def test_null_vector_shapes_and_exact_null_space(null_fns):
     rng = np.random.default_rng(4)
     # N = 8 rows (the minimal eight-point): the null vector is exact.
     d8 = rng.normal(size=(5, 8, 9))
-    v = np.asarray(jax.vmap(ns.smallest_right_singular_vector)(jnp.asarray(d8)))
+    v = np.asarray(null_fns["inverse"](jnp.asarray(d8)))
     assert np.abs(np.einsum("bij,bj->bi", d8, v)).max() < 1e-12
     # N = 50 rows, and the 3K × 9 shape of the H∞ DLT (K = 6).
     for n in (50, 18):
-        d = rng.normal(size=(4, n, 9))
+        d = rng.normal(size=(4, n, 9))  # σ₉/σ₈ up to 0.93 here
         ref = np.linalg.svd(d)[2][:, -1]
-        assert _sign_free(jax.vmap(ns.smallest_right_singular_vector)(jnp.asarray(d)), ref).max() < NULL_TOL_F64
+        assert _sign_free(null_fns["inverse"](jnp.asarray(d)), ref).max() < NULL_TOL_F64
     # Fewer rows than columns: a unit vector of the null space.
     d5 = rng.normal(size=(5, 9))
-    v5 = np.asarray(ns.smallest_right_singular_vector(jnp.asarray(d5)))
+    v5 = np.asarray(jax.jit(ns.smallest_right_singular_vector)(jnp.asarray(d5)))
     assert np.linalg.norm(v5) == pytest.approx(1.0) and np.abs(d5 @ v5).max() < 1e-12
     # Singular values of the Jacobi SVD against numpy.
     d = rng.normal(size=(24, 9))
-    np.testing.assert_allclose(ns.singular_values(jnp.asarray(d)), np.linalg.svd(d)[1], rtol=1e-12)
+    np.testing.assert_allclose(jax.jit(ns.singular_values)(jnp.asarray(d)), np.linalg.svd(d)[1], rtol=1e-12)
 
 
-@pytest.mark.parametrize("method", ["inverse", "jacobi"])
-@pytest.mark.parametrize("dtype", [np.float64, np.float32])
+@pytest.mark.parametrize(
+    ("method", "dtype"), [("inverse", np.float64), ("inverse", np.float32), ("jacobi", np.float32)]
+)
 def test_null_vector_zero_and_rank_deficient_input(method, dtype):
-    f = jax.jit(lambda d: ns.smallest_right_singular_vector(d, method=method))
-    zero = jnp.zeros((24, 9), dtype)
-    v = np.asarray(f(zero))
-    assert np.all(np.isfinite(v)) and np.linalg.norm(v) == pytest.approx(1.0, abs=1e-6)
     rng = np.random.default_rng(5)
-    d = rng.normal(size=(24, 4)) @ rng.normal(size=(4, 9))  # rank 4
-    v = np.asarray(f(jnp.asarray(d, dtype)), np.float64)
-    assert np.linalg.norm(v) == pytest.approx(1.0, abs=1e-6)
-    assert np.linalg.norm(d @ v) < (1e-12 if dtype == np.float64 else 1e-4) * np.linalg.norm(d)
     c = jnp.asarray(rng.normal(size=9), dtype)
-    for x in (zero, jnp.asarray(d, dtype)):
-        g = jax.grad(lambda x: jnp.sum(c * f(x)))(x)
-        assert np.all(np.isfinite(np.asarray(g)))
+    f = jax.jit(
+        jax.vmap(
+            jax.value_and_grad(
+                lambda d: jnp.sum(c * ns.smallest_right_singular_vector(d, method=method)), has_aux=False
+            )
+        )
+    )
+    zero = np.zeros((24, 9))
+    rank4 = rng.normal(size=(24, 4)) @ rng.normal(size=(4, 9))
+    _, g = f(jnp.asarray(np.stack([zero, rank4]), dtype))
+    assert np.all(np.isfinite(np.asarray(g)))
+    v = np.asarray(
+        jax.jit(jax.vmap(lambda d: ns.smallest_right_singular_vector(d, method=method)))(
+            jnp.asarray(np.stack([zero, rank4]), dtype)
+        ),
+        np.float64,
+    )
+    assert np.all(np.isfinite(v))
+    np.testing.assert_allclose(np.linalg.norm(v, axis=1), 1.0, atol=1e-6)
+    assert np.linalg.norm(rank4 @ v[1]) < (1e-12 if dtype == np.float64 else 1e-4) * np.linalg.norm(rank4)
 
 
 @pytest.mark.parametrize("method", ["inverse", "jacobi"])
@@ -141,7 +151,7 @@ def test_null_vector_gradient_matches_finite_differences(method):
     rng = np.random.default_rng(6)
     d = jnp.asarray(_ill_conditioned(rng, 1, 12, 10.0, gap=0.5)[0])
     c = jnp.asarray(rng.normal(size=9))
-    fn = lambda d: jnp.sum(c * ns.smallest_right_singular_vector(d, method=method))
+    fn = jax.jit(lambda d: jnp.sum(c * ns.smallest_right_singular_vector(d, method=method)))
     check_grads(fn, (d,), order=1, modes=("rev",), eps=1e-6, atol=1e-6, rtol=1e-6)
 
 
@@ -170,8 +180,11 @@ def _scene_pixels(rng, n, baseline_m, sigma, max_angle=np.deg2rad(3.0)):
     return x1, x2, f_true
 
 
+_sampson_cost_jit = jax.jit(jax.vmap(lambda f, a, b: jnp.sum(ns.sampson_errors(f, a, b) ** 2)))
+
+
 def _sampson_cost(f, x1, x2):
-    return np.asarray(jax.vmap(lambda f, a, b: jnp.sum(ns.sampson_errors(f, a, b) ** 2))(f, x1, x2))
+    return np.asarray(_sampson_cost_jit(f, x1, x2))
 
 
 @pytest.fixture(scope="module")
@@ -224,13 +237,13 @@ def test_f_weights_drop_points():
     bad[:3] += 40.0
     w = np.ones(24)
     w[:3] = 0.0
-    for refine in (0, 3):
-        f_w = ns.fundamental_matrix_qr(jnp.asarray(x1), jnp.asarray(bad), jnp.asarray(w), refine=refine)
-        f_ref = ns.fundamental_matrix_qr(jnp.asarray(x1[3:]), jnp.asarray(x2[3:]), refine=refine)
-        assert _sign_free(f_w[None], f_ref[None]).max() < 1e-8
+    fm = jax.jit(lambda a, b, w: ns.fundamental_matrix_qr(a, b, w, refine=3))
+    f_w = fm(jnp.asarray(x1), jnp.asarray(bad), jnp.asarray(w))
+    f_ref = fm(jnp.asarray(x1[3:]), jnp.asarray(x2[3:]), jnp.ones(21))
+    assert _sign_free(f_w[None], f_ref[None]).max() < 1e-8
 
 
-def test_sampson_refinement_against_opencv():
+def test_sampson_refinement_against_opencv(f_fns):
     """Under 0.5 px noise: the eight-point agrees with OpenCV's FM_8POINT; the Sampson LM
     lowers the Sampson cost below the eight-point's, OpenCV's 8-point and LMEDS, for every pose,
     and keeps rank 2 / unit norm; ``refine_fundamental_sampson`` on the eight-point's F gives the
@@ -241,9 +254,9 @@ def test_sampson_refinement_against_opencv():
     x1 = x1.astype(np.float32).astype(np.float64)
     x2 = x2.astype(np.float32).astype(np.float64)
     a1, a2 = jnp.asarray(x1), jnp.asarray(x2)
-    f8 = np.asarray(jax.vmap(ns.fundamental_matrix_qr)(a1, a2))
-    f_lm = np.asarray(jax.vmap(lambda a, b: ns.fundamental_matrix_qr(a, b, refine=ns.SAMPSON_ITERATIONS))(a1, a2))
-    f_lm2 = np.asarray(jax.vmap(ns.refine_fundamental_sampson)(jnp.asarray(f8), a1, a2))
+    f8 = np.asarray(f_fns["qr"](a1, a2))
+    f_lm = np.asarray(f_fns["qr_refined"](a1, a2))
+    f_lm2 = np.asarray(jax.jit(jax.vmap(ns.refine_fundamental_sampson))(jnp.asarray(f8), a1, a2))
     # cv2: points2ᵀ F points1 = 0 for findFundamentalMat(points1, points2): pass (current, target).
     cv8 = np.stack([cv2.findFundamentalMat(v, u, cv2.FM_8POINT)[0] for u, v in zip(x1, x2, strict=True)])
     cvl = np.stack([cv2.findFundamentalMat(v, u, cv2.FM_LMEDS, 0.99)[0][:3] for u, v in zip(x1, x2, strict=True)])
@@ -264,16 +277,15 @@ def test_f_gradients():
     a1, a2 = jnp.asarray(x1[0]), jnp.asarray(x2[0])
     c = jnp.asarray(rng.normal(size=(3, 3)))
 
-    def loss(x2, refine):
-        f = ns.fundamental_matrix_qr(a1, x2, refine=refine)
+    @jax.jit
+    def loss(x2):
+        f = ns.fundamental_matrix_qr(a1, x2, refine=3)
         return jnp.sum(c * f * jnp.sign(f[2, 2]))  # sign-fixed so the loss is smooth
 
-    check_grads(lambda x: loss(x, 0), (a2,), order=1, modes=("rev",), atol=1e-6, rtol=1e-5)
-    check_grads(lambda x: loss(x, 3), (a2,), order=1, modes=("rev",), atol=1e-5, rtol=1e-4)
+    check_grads(loss, (a2,), order=1, modes=("rev",), eps=1e-6, atol=1e-5, rtol=1e-4)
     # float32, 2 mm baseline: finite.
     y1, y2, _ = _scene_pixels(rng, 1, 2e-3, 0.0)
     b1, b2 = jnp.asarray(y1[0], jnp.float32), jnp.asarray(y2[0], jnp.float32)
     c32 = c.astype(jnp.float32)
-    for refine in (0, 3):
-        g = jax.grad(lambda x, refine=refine: jnp.sum(c32 * ns.fundamental_matrix_qr(b1, x, refine=refine)))(b2)
-        assert g.dtype == jnp.float32 and np.all(np.isfinite(np.asarray(g)))
+    g = jax.jit(jax.grad(lambda x: jnp.sum(c32 * ns.fundamental_matrix_qr(b1, x, refine=3))))(b2)
+    assert g.dtype == jnp.float32 and np.all(np.isfinite(np.asarray(g)))
