@@ -30,8 +30,8 @@ leaves the image; the loop maps that to ``feature_lost``. Nothing is ever NaN: e
 square root is guarded with ``jnp.where``, and invalid points fall back to the prediction.
 
 The tracker reads only ``prev.corners``: for the first frame pass the goal image's features (or
-any prediction within about ``search_px − 2`` px of the truth, the capture range), afterwards the
-last frame's measurement. Everything is differentiable in the image (and through the renderer in
+any prediction within the capture range of the truth: about 10 px with the default two passes of
+±16 px profiles, ``docs/images.md``), afterwards the last frame's measurement. Everything is differentiable in the image (and through the renderer in
 the pose and the camera); the discrete choices (rows, columns, the gradient peak) depend only on
 the prediction and are constant under small changes of the image.
 """

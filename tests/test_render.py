@@ -117,6 +117,30 @@ def test_render_matches_supersampled_reference(setup, render_jit):
     assert diff.max() < 0.15
 
 
+def test_image_gradient_in_the_camera_matches_finite_differences(setup):
+    """The renderer is differentiable in the intrinsics A as well as in the pose."""
+    camera, target, _, pose = setup
+    rows = jnp.arange(60, 240, 7)
+    cols = jnp.arange(40, 360, 5)
+    rr, cc = jnp.meshgrid(rows, cols, indexing="ij")
+    opts = render.RenderOptions.create(1.0, dtype=jnp.float64)
+
+    @jax.jit
+    def mean_intensity(scale):  # fx, fy scaled together, principal point fixed
+        a = camera.a * jnp.array([[1.0, 1.0, 0.0], [1.0, 1.0, 0.0], [0.0, 0.0, 0.0]]) * scale + camera.a * jnp.array(
+            [[0.0, 0.0, 1.0], [0.0, 0.0, 1.0], [0.0, 0.0, 1.0]]
+        )
+        cam_s = cam.Camera(a, W, H)
+        return jnp.mean(render.sample_pixels(cam_s, pose, target, opts, None, rr, cc))
+
+    one = jnp.asarray(1.0, jnp.float64)
+    g = float(jax.grad(mean_intensity)(one))
+    h = 1e-5
+    fd = float((mean_intensity(one + h) - mean_intensity(one - h)) / (2 * h))
+    assert abs(g) > 1e-3  # a larger image of dark rectangles darkens the mean
+    np.testing.assert_allclose(g, fd, rtol=1e-5)
+
+
 def test_render_vmap_matches_single(setup):
     camera, target, _, pose = setup
     other = pose.compose(lie.Pose(lie.so3_exp(jnp.array([0.0, 0.02, 0.0])), jnp.array([0.005, 0.0, 0.0])))
