@@ -206,6 +206,8 @@ def _cmd_run(args) -> int:
         lyap_rate_max=float(result.lyap_rate_max),
     )
     figures = plotting.run_figures(traj, lcfg.dt, out) if cfg.output.figures else []
+    if cfg.output.figures and setup.scene.imaging is not None:
+        figures.append(_image_frames(setup, trial, traj, int(result.steps), os.path.join(out, "frames.png")))
     report = (
         f"# jvs run\n\nOutcome **{summary['outcome']}** after {summary['steps']} steps "
         f"({summary['steps'] * lcfg.dt:.2f} s). Final error at the tool: "
@@ -216,6 +218,22 @@ def _cmd_run(args) -> int:
     print(json.dumps(summary, indent=2))
     print(f"wrote {out}")
     return 0
+
+
+def _image_frames(setup: cfgmod.Setup, trial, traj: dict, steps: int, path: str) -> str:
+    """First, middle and last rendered frame of an image-mode run, with the tracked corners."""
+    import jax.numpy as jnp
+
+    from jvs import camera, lie, plotting, render
+
+    mount = camera.mount_pose(trial.calibration)
+    frames = []
+    for label, i in (("first", 0), ("middle", max(steps, 1) // 2), ("last", max(steps - 1, 0))):
+        tool = lie.Pose(jnp.asarray(traj["tool_rot"][i]), jnp.asarray(traj["tool_trans"][i]))
+        image = render.render_image(setup.scene.camera, tool.compose(mount), setup.scene.target,
+                                    setup.scene.imaging.render)
+        frames.append((np.asarray(image), traj["corners"][i], f"{label} frame (step {i})"))
+    return plotting.image_frames(frames, path)
 
 
 # --------------------------------------------------------------------------- sweep

@@ -46,9 +46,18 @@ def _require(section, name: str, ok: bool, rule: str) -> None:
 # --------------------------------------------------------------------------- sections
 
 
+CAMERA_MODES = ("ideal", "image")
+
+
 @dataclasses.dataclass(frozen=True)
 class CameraConfig:
-    """The true camera (pixels)."""
+    """The true camera (pixels) and how it forms images.
+
+    ``mode: ideal`` is the projections plus white pixel noise (``trial.noise_px``); ``mode:
+    image`` renders every frame (PSF ``psf_sigma_px``, photometric noise ``photometric_noise`` of
+    full scale, 8 bits with ``quantize``, radial–tangential distortion ``k1, k2, p1, p2``) and
+    tracks the features from pixels (docs/images.md); ``trial.noise_px`` is then not used.
+    """
 
     fx: float = 500.0
     fy: float = 500.0
@@ -57,6 +66,14 @@ class CameraConfig:
     skew: float = 0.0
     width: int = 640
     height: int = 480
+    mode: str = "ideal"
+    psf_sigma_px: float = 1.0
+    photometric_noise: float = 0.01
+    quantize: bool = True
+    k1: float = 0.0
+    k2: float = 0.0
+    p1: float = 0.0
+    p2: float = 0.0
 
     def __post_init__(self):
         for name in ("fx", "fy"):
@@ -65,6 +82,10 @@ class CameraConfig:
         for name in ("width", "height"):
             if getattr(self, name) < 16:
                 _fail(name, f"image size must be ≥ 16 px, got {getattr(self, name)!r}")
+        if self.mode not in CAMERA_MODES:
+            _fail("mode", f"must be one of {list(CAMERA_MODES)}, got {self.mode!r}")
+        _require(self, "psf_sigma_px", self.psf_sigma_px >= 0, "≥ 0")
+        _require(self, "photometric_noise", self.photometric_noise >= 0, "≥ 0")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -506,15 +527,25 @@ def build_scene(cfg: Config, dtype=None):
 
     from jvs import camera, lie, loop, targets
 
+    from jvs import render, tracking
+
     dtype = dtype or jnp.float32
     c = cfg.camera
     a = camera.intrinsics(c.fx, c.fy, c.cx, c.cy, c.skew, dtype=dtype)
+    imaging = None
+    if c.mode == "image":
+        lens = None
+        if any((c.k1, c.k2, c.p1, c.p2)):
+            lens = render.Lens.create(k1=c.k1, k2=c.k2, p1=c.p1, p2=c.p2, dtype=dtype)
+        imaging = tracking.Imaging(render.RenderOptions.create(
+            c.psf_sigma_px, c.photometric_noise, lens=lens, quantize=c.quantize, dtype=dtype))
     scene = loop.Scene(
         camera=camera.Camera(a, c.width, c.height),
         target=targets.paper_target(cfg.target.n_directions, cfg.target.scale, dtype=dtype),
         goal_camera=lie.Pose(
             jnp.eye(3, dtype=dtype), jnp.array([0.0, 0.0, -cfg.target.distance_m], dtype)
         ),
+        imaging=imaging,
     )
     # The goal image must show the whole target, or every trial would end at step 0.
     points = scene.goal_camera.inverse().apply(scene.target.corners)

@@ -24,6 +24,7 @@ from jvs import control, epipolar, lie, stability
 from jvs.outcomes import Outcome
 from jvs.plants.base import Plant
 from jvs.targets import Target
+from jvs.tracking import Imaging, observe_image
 
 
 @jax.tree_util.register_dataclass
@@ -35,11 +36,16 @@ class Scene:
       camera: the true camera (intrinsics A, image size).
       target: the feature set, world frame.
       goal_camera: pose of the true camera in the world when the target image is taken.
+      imaging: None for the ideal camera model (projections plus white noise of ``noise_px``);
+        a :class:`jvs.tracking.Imaging` for image mode: every frame is rendered
+        (:mod:`jvs.render`) and its features tracked from pixels (:mod:`jvs.tracking`), and the
+        noise is photometric (the trial's ``noise_px`` is not used).
     """
 
     camera: cam.Camera
     target: Target
     goal_camera: lie.Pose
+    imaging: Imaging | None = None
 
 
 @jax.tree_util.register_dataclass
@@ -52,24 +58,17 @@ class Trial:
       start: initial tool pose relative to the goal tool pose (in the goal tool frame).
       noise_px: () pixel noise standard deviation.
       key: PRNG key of this trial's noise.
-      gains: control gains: :class:`jvs.control.Gains` (the paper's law, eqs 9–10) or
-        :class:`jvs.control.IBVSGains` (classic image-based servoing, for comparison).
+      gains: the gains of the loop's law (``control.LAWS[cfg.law].gains_type``): e.g.
+        :class:`jvs.control.Gains` (the paper's law, eqs 9–10) or :class:`jvs.control.IBVSGains`.
     """
 
     calibration: cam.Calibration
     start: lie.Pose
     noise_px: jax.Array
     key: jax.Array
-    gains: control.Gains
+    gains: Any
 
 
-_LOOP_FIELDS = (
-    "estimator", "law", "max_steps", "dt", "samples_per_edge", "stop_d_px", "stop_theta_deg", "gamma",
-    "keep_trajectory", "oracle_noise", "early_exit",
-)
-
-
-@functools.partial(jax.tree_util.register_dataclass, data_fields=[], meta_fields=list(_LOOP_FIELDS))
 @dataclasses.dataclass(frozen=True)
 class LoopConfig:
     """Static settings of the loop: a pytree with no leaves, so ``jax.jit(run_trial)`` treats it
@@ -124,6 +123,12 @@ class LoopConfig:
                 raise ValueError(f"{name} must be {rule}, got {getattr(self, name)!r}")
 
 
+# every field static: a pytree without leaves, part of the treedef (and so of jit's cache key)
+jax.tree_util.register_dataclass(
+    LoopConfig, data_fields=[], meta_fields=[f.name for f in dataclasses.fields(LoopConfig)]
+)
+
+
 @jax.tree_util.register_dataclass
 @dataclasses.dataclass(frozen=True)
 class Result:
@@ -170,6 +175,8 @@ class LoopState(NamedTuple):
       steps: () int32 control periods taken.
       lyap_rate_max, lyap_rate_min: () extremes of the Lyapunov function's rate so far.
       d_last: () the last d(T) while running.
+      last_corners: (N, 2) the last frame's tracked corners, the tracker's prediction for the
+        next frame (image mode); None for the ideal camera.
     """
 
     plant: Any
@@ -179,6 +186,7 @@ class LoopState(NamedTuple):
     lyap_rate_max: jax.Array
     lyap_rate_min: jax.Array
     d_last: jax.Array
+    last_corners: jax.Array | None = None
 
 
 @jax.tree_util.register_dataclass
@@ -189,7 +197,7 @@ class Prepared:
     Attributes:
       mount: pose of the true camera in the tool frame (eq 11).
       goal_tool: the goal tool pose in the world.
-      corners: (N, 3) world corners; ``samples`` (E, S, 3) world edge samples.
+      samples: (E, S, 3) world edge samples of the ideal camera model.
       ctx: the estimator's and law's :class:`jvs.epipolar.Context` (``a_est``, goal image).
       key_run: PRNG key of the per-step noise.
       stop_theta: () the θ threshold of the stop rule (rad).
@@ -197,24 +205,47 @@ class Prepared:
 
     mount: lie.Pose
     goal_tool: lie.Pose
-    corners: jax.Array
     samples: jax.Array
     ctx: epipolar.Context
     key_run: jax.Array
     stop_theta: jax.Array
 
 
+def observe(scene: Scene, cam_pose: lie.Pose, samples: jax.Array, key: jax.Array, noise_px, prev_corners,
+            samples_per_edge: int) -> cam.Measurement:
+    """One image of the target from ``cam_pose`` (world frame) as the controller receives it.
+
+    Ideal camera (``scene.imaging`` None): the projections of the corners and of the edge
+    ``samples`` (E, S, 3) plus white noise of ``noise_px``. Image mode: the frame is rendered and
+    tracked from ``prev_corners`` (N, 2), the tracker's prediction.
+    """
+    if scene.imaging is None:
+        return cam.observe(scene.camera, cam_pose, scene.target.corners, samples, key, noise_px)
+    prev = cam.Measurement(prev_corners, jnp.zeros(samples.shape[:2] + (2,), prev_corners.dtype), jnp.array(True))
+    return observe_image(scene.camera, cam_pose, scene.target, prev, key, scene.imaging.render, samples_per_edge,
+                         scene.imaging.track)
+
+
+def detect(scene: Scene, cam_pose: lie.Pose) -> jax.Array | None:
+    """The tracker's initialisation at a pose (image mode): the noise-free projected corners, as
+    a detector would give them; None for the ideal camera. A sensor model: the controller
+    receives only what the tracker then measures."""
+    if scene.imaging is None:
+        return None
+    pixels, _ = cam.project(scene.camera, cam_pose.inverse().apply(scene.target.corners))
+    return pixels
+
+
 def prepare(scene: Scene, trial: Trial, cfg: LoopConfig) -> Prepared:
     """The per-trial constants of :func:`run_trial`: the goal image and the estimator context."""
     dtype = scene.target.corners.dtype
-    corners = scene.target.corners
     samples = scene.target.edge_samples(cfg.samples_per_edge)
     key_goal, key_run = jax.random.split(trial.key)
-    goal_meas = cam.observe(scene.camera, scene.goal_camera, corners, samples, key_goal, trial.noise_px)
+    goal_meas = observe(scene, scene.goal_camera, samples, key_goal, trial.noise_px,
+                        detect(scene, scene.goal_camera), cfg.samples_per_edge)
     return Prepared(
         mount=cam.mount_pose(trial.calibration),
         goal_tool=goal_tool_pose(scene, trial.calibration),
-        corners=corners,
         samples=samples,
         ctx=epipolar.make_context(trial.calibration.a_est, goal_meas, scene.target.lines_by_direction),
         key_run=key_run,
@@ -240,10 +271,10 @@ def step(plant: Plant, scene: Scene, trial: Trial, cfg: LoopConfig, prep: Prepar
     cam_pose = tool.compose(prep.mount)
     k_img, k_est = jax.random.split(jax.random.fold_in(prep.key_run, i))
     with jax.named_scope("observe"):
-        meas = cam.observe(scene.camera, cam_pose, prep.corners, prep.samples, k_img, trial.noise_px)
+        meas = observe(scene, cam_pose, prep.samples, k_img, trial.noise_px, state.last_corners, cfg.samples_per_edge)
     ctx = prep.ctx
     if estimator.reads_truth:  # analysis-only estimators (the oracle) are handed the true pose
-        noise = jnp.asarray(cfg.oracle_noise, prep.corners.dtype)
+        noise = jnp.asarray(cfg.oracle_noise, prep.samples.dtype)
         ctx = dataclasses.replace(ctx, truth=epipolar.Truth(scene.goal_camera.inverse().compose(cam_pose),
                                                             scene.camera.a, noise))
     with jax.named_scope("estimate"):
@@ -282,6 +313,7 @@ def step(plant: Plant, scene: Scene, trial: Trial, cfg: LoopConfig, prep: Prepar
         lyap_rate_max=jnp.where(keep, jnp.maximum(state.lyap_rate_max, rate), state.lyap_rate_max),
         lyap_rate_min=jnp.where(keep, jnp.minimum(state.lyap_rate_min, rate), state.lyap_rate_min),
         d_last=jnp.where(done, state.d_last, est.d),
+        last_corners=None if state.last_corners is None else jnp.where(done, state.last_corners, meas.corners),
     )
     out = None
     if cfg.keep_trajectory:
@@ -303,6 +335,7 @@ def initial_state(plant: Plant, scene: Scene, trial: Trial, prep: Prepared) -> L
     dtype = scene.target.corners.dtype
     state0 = plant.init(prep.goal_tool.compose(trial.start))
     fault0 = plant.fault(state0)
+    first_camera = plant.tool_pose(state0).compose(prep.mount)
     return LoopState(
         plant=state0,
         done=fault0 > 0,
@@ -311,6 +344,7 @@ def initial_state(plant: Plant, scene: Scene, trial: Trial, prep: Prepared) -> L
         lyap_rate_max=jnp.asarray(-jnp.inf, dtype),
         lyap_rate_min=jnp.asarray(jnp.inf, dtype),
         d_last=jnp.zeros((), dtype),
+        last_corners=detect(scene, first_camera),
     )
 
 

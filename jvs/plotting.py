@@ -214,3 +214,31 @@ def run_figures(traj: dict, dt: float, out_dir: str, log_scale: bool = True) -> 
     ax.legend()
     save(fig, "path3d.png")
     return paths
+
+
+def image_frames(frames: list[tuple[np.ndarray, np.ndarray, str]], path: str) -> str:
+    """Rendered frames of an image-mode run with the tracked corners drawn on them.
+
+    Args:
+      frames: ``(image, corners, title)`` per panel: (H, W) grey image in [0, 1], (N, 2) tracked
+        corners (pixels, centre of pixel (r, c) at (c + 0.5, r + 0.5)), a title.
+      path: PNG path.
+
+    Returns:
+      ``path``.
+    """
+    fig, axes = plt.subplots(1, len(frames), figsize=(4.2 * len(frames), 3.4), squeeze=False)
+    for ax, (image, corners, title) in zip(axes[0], frames):
+        h, w = image.shape
+        ax.imshow(image, cmap="gray", vmin=0.0, vmax=1.0, extent=(0, w, h, 0), interpolation="nearest")
+        ax.plot(corners[:, 0], corners[:, 1], "+", color="tab:red", ms=7, mew=1.2, label="tracked corners")
+        ax.set_title(title)
+        ax.set_xlim(0, w)
+        ax.set_ylim(h, 0)
+        ax.set_xlabel("u (px)")
+        ax.set_ylabel("v (px)")
+    axes[0][0].legend(loc="lower left", fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path

@@ -452,3 +452,17 @@ def observe_image(
     sample = lambda r, c: render.sample_pixels(camera, cam_pose, target, render_options, key, r, c)  # noqa: E731
     shape = (camera.height, camera.width)
     return track_sampled(sample, shape, prev.corners.astype(dtype), target, samples_per_edge, options).measurement
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class Imaging:
+    """Image mode of a scene: how the true camera forms images and how the tracker reads them.
+
+    Attributes:
+      render: :class:`jvs.render.RenderOptions` (PSF, photometric noise, 8 bits, lens).
+      track: :class:`TrackOptions`.
+    """
+
+    render: render.RenderOptions
+    track: TrackOptions = TrackOptions()
