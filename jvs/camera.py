@@ -35,9 +35,7 @@ def check_intrinsics(a, name: str = "A") -> np.ndarray:
     if abs(arr[1, 0]) > 1e-12 or abs(arr[2, 0]) > 1e-12 or abs(arr[2, 1]) > 1e-12:
         raise ValueError(f"{name} must be upper triangular, got {arr.tolist()}")
     if arr[0, 0] <= 0 or arr[1, 1] <= 0:
-        raise ValueError(
-            f"{name} must have positive focal lengths, got fx={arr[0, 0]}, fy={arr[1, 1]}"
-        )
+        raise ValueError(f"{name} must have positive focal lengths, got fx={arr[0, 0]}, fy={arr[1, 1]}")
     if abs(arr[2, 2] - 1.0) > 1e-9:
         raise ValueError(f"{name}[2, 2] must be 1 (normalised intrinsics), got {arr[2, 2]}")
     return arr
@@ -120,10 +118,7 @@ def project(camera: Camera, points_cam: jax.Array) -> tuple[jax.Array, jax.Array
     hom = points_cam @ camera.a.T
     pixels = hom[:, :2] / safe_z[:, None]
     inside = (
-        (pixels[:, 0] >= 0)
-        & (pixels[:, 0] <= camera.width)
-        & (pixels[:, 1] >= 0)
-        & (pixels[:, 1] <= camera.height)
+        (pixels[:, 0] >= 0) & (pixels[:, 0] <= camera.width) & (pixels[:, 1] >= 0) & (pixels[:, 1] <= camera.height)
     )
     return pixels, in_front & inside
 
@@ -194,6 +189,4 @@ def observe(
     pixels, valid = project(camera, to_cam.apply(pts))
     pixels = add_pixel_noise(key, pixels, sigma)
     n = corners_world.shape[0]
-    return Measurement(
-        corners=pixels[:n], edge_samples=pixels[n:].reshape(e, s, 2), valid=jnp.all(valid)
-    )
+    return Measurement(corners=pixels[:n], edge_samples=pixels[n:].reshape(e, s, 2), valid=jnp.all(valid))

@@ -96,7 +96,9 @@ def _prepare_out(cfg: cfgmod.Config, command: str, force: bool) -> str:
             strip = lambda d: {k: v for k, v in d.items() if k != "output"}
             same = strip(old) == strip(mine)
             if not same and not force:
-                what = f"`jvs {old.get('command', '?')}` run" + (" of another config" if old.get("command") == command else "")
+                what = f"`jvs {old.get('command', '?')}` run" + (
+                    " of another config" if old.get("command") == command else ""
+                )
                 raise cfgmod.ConfigError(
                     f"output.dir: {out!r} holds a {what}; use another --out, or --force to replace it"
                 )
@@ -230,8 +232,9 @@ def _image_frames(setup: cfgmod.Setup, trial, traj: dict, steps: int, path: str)
     frames = []
     for label, i in (("first", 0), ("middle", max(steps, 1) // 2), ("last", max(steps - 1, 0))):
         tool = lie.Pose(jnp.asarray(traj["tool_rot"][i]), jnp.asarray(traj["tool_trans"][i]))
-        image = render.render_image(setup.scene.camera, tool.compose(mount), setup.scene.target,
-                                    setup.scene.imaging.render)
+        image = render.render_image(
+            setup.scene.camera, tool.compose(mount), setup.scene.target, setup.scene.imaging.render
+        )
         frames.append((np.asarray(image), traj["corners"][i], f"{label} frame (step {i})"))
     return plotting.image_frames(frames, path)
 
@@ -248,18 +251,31 @@ def _cmd_sweep(args) -> int:
     scene, gains = setup.scene, setup.gains
     sw = cfg.sweep
     if sw.grid.x is not None:
-        trials, params = sampling.grid(sw.distribution, scene, sw.grid.x, sw.grid.y, sw.grid.per_cell, seed=sw.seed, gains=gains)
+        trials, params = sampling.grid(
+            sw.distribution, scene, sw.grid.x, sw.grid.y, sw.grid.per_cell, seed=sw.seed, gains=gains
+        )
     else:
         trials, params = sampling.sample(sw.distribution, scene, sw.n_trials, seed=sw.seed, gains=gains)
     cfgmod.check_reachable(setup, trials)
     n = sweep.batch_size(trials)
-    _say("sweep", f"{n} trials of ≤ {setup.loop.max_steps} steps in chunks of {min(sw.chunk_size, n)} "
-         f"(compiling first; interrupt and rerun the same command to resume)…")
+    _say(
+        "sweep",
+        f"{n} trials of ≤ {setup.loop.max_steps} steps in chunks of {min(sw.chunk_size, n)} "
+        f"(compiling first; interrupt and rerun the same command to resume)…",
+    )
     progress = _Progress("sweep", n)
     try:
-        metrics = sweep.sweep(setup.plant, scene, trials, setup.loop, chunk_size=sw.chunk_size,
-                              block_size=sw.block_size, out_dir=os.path.join(out, "chunks"),
-                              progress=sys.stderr.isatty(), on_chunk=progress)
+        metrics = sweep.sweep(
+            setup.plant,
+            scene,
+            trials,
+            setup.loop,
+            chunk_size=sw.chunk_size,
+            block_size=sw.block_size,
+            out_dir=os.path.join(out, "chunks"),
+            progress=sys.stderr.isatty(),
+            on_chunk=progress,
+        )
     except ValueError as e:  # e.g. resuming into a folder that holds a different sweep
         raise cfgmod.ConfigError(f"output.dir: {e}") from None
     np.savez(os.path.join(out, "trials.npz"), **metrics, **{f"param_{k}": np.asarray(v) for k, v in params.items()})
@@ -280,8 +296,11 @@ def _cmd_sweep(args) -> int:
             summaries = summary.grid_summary(metrics, params)
             figures.append(plotting.heatmaps(summaries, sw.grid.x.name, sw.grid.y.name, os.path.join(out, "maps.png")))
         figures.append(plotting.margin_scatter({cfg.loop.estimator: metrics}, os.path.join(out, "margin.png")))
-    lines = [f"# jvs sweep\n\n{headline['n_trials']} trials; convergence rate {headline['convergence_rate']:.3f}.\n",
-             "| outcome | count |", "|---|---|"] + [f"| {k} | {v} |" for k, v in counts.items()]
+    lines = [
+        f"# jvs sweep\n\n{headline['n_trials']} trials; convergence rate {headline['convergence_rate']:.3f}.\n",
+        "| outcome | count |",
+        "|---|---|",
+    ] + [f"| {k} | {v} |" for k, v in counts.items()]
     report = "\n".join(lines) + "\n\n" + "".join(f"![]({os.path.basename(f)})\n" for f in figures)
     _write_common(out, cfg, "sweep", headline, report)
     print(json.dumps(headline, indent=2))
@@ -311,8 +330,12 @@ def _cmd_reproduce(args) -> int:
     run = jax.jit(lambda tr: loop.run_batch(plant, scene, tr, lcfg))
     rows, summary = [], {}
     for i, ts in enumerate(paper.SETS):
-        _say("reproduce", f"set {i + 1}/{len(paper.SETS)} ({ts.name}): {ts.n_trials} trials"
-             + (f" + {args.trials}" if args.trials > 0 else "") + f" on the {cfg.plant.kind} plant…")
+        _say(
+            "reproduce",
+            f"set {i + 1}/{len(paper.SETS)} ({ts.name}): {ts.n_trials} trials"
+            + (f" + {args.trials}" if args.trials > 0 else "")
+            + f" on the {cfg.plant.kind} plant…",
+        )
         # distinct seeds for every (seed, set, size): seed s never reuses another's draws
         trials = paper.trials_for(ts, ts.n_trials, 100 * cfg.trial.seed + 2 * i, gains, cfg.trial.noise_px)
         cfgmod.check_reachable(setup, trials)
@@ -323,8 +346,13 @@ def _cmd_reproduce(args) -> int:
             cfgmod.check_reachable(setup, trials)
             res = run(trials)
             large = paper.summarize(res)
-            np.savez(os.path.join(out, f"set{i + 1}.npz"), **{k: np.asarray(getattr(res, k)) for k in
-                     ("outcome", "steps", "rot_err_deg", "trans_err_mm", "d_final")})
+            np.savez(
+                os.path.join(out, f"set{i + 1}.npz"),
+                **{
+                    k: np.asarray(getattr(res, k))
+                    for k in ("outcome", "steps", "rot_err_deg", "trans_err_mm", "d_final")
+                },
+            )
         rows.append((ts, small, large))
         summary[ts.name] = dict(paper_size=small, large=large)
     table = paper.table(rows)
@@ -344,11 +372,16 @@ def _cmd_reproduce(args) -> int:
 def _reproduce_args(p):
     p.add_argument("overrides", nargs="*", help="dotted overrides, e.g. trial.noise_px=0.2")
     p.add_argument("--config", help="a YAML config (sections loop, control, plant, output; trial.seed, trial.noise_px)")
-    p.add_argument("--no-paper-settings", dest="paper_settings", action="store_false",
-                   help="use the config's noise, stop rule and samples instead of the paper's")
+    p.add_argument(
+        "--no-paper-settings",
+        dest="paper_settings",
+        action="store_false",
+        help="use the config's noise, stop rule and samples instead of the paper's",
+    )
     p.add_argument("--plant", default="arm", choices=cfgmod.PLANTS, help="plant (default: the pure-JAX Puma arm)")
-    p.add_argument("--trials", type=_non_negative_int, default=1000,
-                   help="trials per set for the large-n statistics (0: skip)")
+    p.add_argument(
+        "--trials", type=_non_negative_int, default=1000, help="trials per set for the large-n statistics (0: skip)"
+    )
     p.add_argument("--max-steps", type=_positive(int), default=600, dest="max_steps", help="step limit")
     p.add_argument("--out", default="runs/reproduce", help="run folder")
     p.add_argument("--force", action="store_true", help="replace a run folder that holds another run")
@@ -368,21 +401,40 @@ def _cmd_worst_case(args) -> int:
     base = cfgmod.build_trial(cfg, setup)
     # A fixed horizon makes the objective smooth: no stop rule.
     lcfg = dc.replace(setup.loop, stop_d_px=0.0, stop_theta_deg=0.0, early_exit=False)
-    _say("worst-case", f"{args.starts} starts × {args.iterations} Adam steps through {lcfg.max_steps}-step rollouts "
-         "(compiling first)…")
+    _say(
+        "worst-case",
+        f"{args.starts} starts × {args.iterations} Adam steps through {lcfg.max_steps}-step rollouts "
+        "(compiling first)…",
+    )
     res = worst_case.search(
-        setup.plant, setup.scene, base, lcfg, n_starts=args.starts, iterations=args.iterations,
-        learning_rate=args.learning_rate, pd_only=not args.anywhere, seed=cfg.trial.seed,
+        setup.plant,
+        setup.scene,
+        base,
+        lcfg,
+        n_starts=args.starts,
+        iterations=args.iterations,
+        learning_rate=args.learning_rate,
+        pd_only=not args.anywhere,
+        seed=cfg.trial.seed,
     )
     order = np.argsort(-np.asarray(res.value))
     starts = [
-        dict(value=float(res.value[i]), margin=float(res.margin[i]), outcome=outcomes.NAMES[int(res.outcome[i])],
-             **{name: float(res.z[i, j]) for j, name in enumerate(worst_case.PARAMS)})
+        dict(
+            value=float(res.value[i]),
+            margin=float(res.margin[i]),
+            outcome=outcomes.NAMES[int(res.outcome[i])],
+            **{name: float(res.z[i, j]) for j, name in enumerate(worst_case.PARAMS)},
+        )
         for i in order
     ]
     summary = dict(horizon_s=lcfg.max_steps * lcfg.dt, pd_only=not args.anywhere, worst=starts[0], starts=starts)
-    np.savez(os.path.join(out, "search.npz"), z=np.asarray(res.z), value=np.asarray(res.value),
-             margin=np.asarray(res.margin), history=np.asarray(res.history))
+    np.savez(
+        os.path.join(out, "search.npz"),
+        z=np.asarray(res.z),
+        value=np.asarray(res.value),
+        margin=np.asarray(res.margin),
+        history=np.asarray(res.history),
+    )
     w = starts[0]
     report = (
         f"# jvs worst-case\n\nAfter {summary['horizon_s']:.2f} s the worst calibration found leaves "
@@ -421,8 +473,13 @@ def _cmd_config(args) -> int:
 def _config_cmd_args(p):
     p.add_argument("config", nargs="?", help="YAML config file (none: the defaults)")
     p.add_argument("overrides", nargs="*", help="dotted overrides, e.g. loop.max_steps=200")
-    p.add_argument("--for", dest="for_command", default="run", choices=sorted(cfgmod.USES),
-                   help="the command whose sections to show")
+    p.add_argument(
+        "--for",
+        dest="for_command",
+        default="run",
+        choices=sorted(cfgmod.USES),
+        help="the command whose sections to show",
+    )
 
 
 # --------------------------------------------------------------------------- plot
@@ -454,8 +511,12 @@ COMMANDS = {
         Command("reproduce", "the paper's section 3 experiments on the simulated arm", _reproduce_args, _cmd_reproduce),
         Command("worst-case", "gradient search for the worst calibration error", _worst_case_args, _cmd_worst_case),
         Command("plot", "redraw the figures of a `jvs run` folder", _plot_args, _cmd_plot),
-        Command("config", "print the resolved config (every key a command reads, defaults included)",
-                _config_cmd_args, _cmd_config),
+        Command(
+            "config",
+            "print the resolved config (every key a command reads, defaults included)",
+            _config_cmd_args,
+            _cmd_config,
+        ),
     )
 }
 
@@ -468,8 +529,11 @@ def main(argv=None) -> int:
     parser.add_argument("--version", action="version", version=f"jvs {_version()}")
     sub = parser.add_subparsers(dest="command", required=True)
     for c in COMMANDS.values():
-        c.add_arguments(sub.add_parser(c.name, help=c.help, description=c.help,
-                                       formatter_class=argparse.ArgumentDefaultsHelpFormatter))
+        c.add_arguments(
+            sub.add_parser(
+                c.name, help=c.help, description=c.help, formatter_class=argparse.ArgumentDefaultsHelpFormatter
+            )
+        )
     args, extra = parser.parse_known_args(argv)
     # Dotted overrides may also follow the options (`jvs sweep c.yaml --out X stop.max_steps=5`).
     if extra and hasattr(args, "overrides") and all("=" in e and not e.startswith("-") for e in extra):

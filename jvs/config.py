@@ -15,11 +15,11 @@ matrix — raises :class:`ConfigError` whose message starts with the dotted key.
 from __future__ import annotations
 
 import copy
-from collections.abc import Sequence
 import dataclasses
 import re
 import types
 import typing
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
@@ -137,8 +137,10 @@ class TrialConfig:
             if np.shape(getattr(self, name)) != (3,):
                 _fail(name, f"must have 3 entries, got {getattr(self, name)!r}")
         if np.linalg.norm(self.r_tilde_rotvec_deg) >= 180 or np.linalg.norm(self.start_rotvec_deg) >= 180:
-            _fail("r_tilde_rotvec_deg" if np.linalg.norm(self.r_tilde_rotvec_deg) >= 180 else "start_rotvec_deg",
-                  "rotation angle must be < 180°")
+            _fail(
+                "r_tilde_rotvec_deg" if np.linalg.norm(self.r_tilde_rotvec_deg) >= 180 else "start_rotvec_deg",
+                "rotation angle must be < 180°",
+            )
         _require(self, "noise_px", self.noise_px >= 0, "≥ 0")
         _require(self, "seed", self.seed >= 0, "≥ 0")
 
@@ -363,8 +365,11 @@ def _build(cls, data: dict, prefix: str):
             hint = f"; moved to {MOVED[key]}" if key in MOVED else ""
             _fail(key, f"unknown key (known: {', '.join(sorted(names))}){hint}")
         kwargs[k] = _convert(hints[k], v, key)
-    missing = [f.name for f in dataclasses.fields(cls)
-               if f.name not in kwargs and f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING]
+    missing = [
+        f.name
+        for f in dataclasses.fields(cls)
+        if f.name not in kwargs and f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING
+    ]
     if missing:
         _fail(prefix or "config", f"missing key(s) {', '.join(missing)}")
     try:
@@ -376,7 +381,7 @@ def _build(cls, data: dict, prefix: str):
         msg = str(e)
         field = msg.split(" ", 1)[0]
         if field in names and prefix:
-            raise ConfigError(f"{prefix}.{field}: {msg[len(field) + 1:]}") from None
+            raise ConfigError(f"{prefix}.{field}: {msg[len(field) + 1 :]}") from None
         raise ConfigError(f"{prefix}: {msg}" if prefix else msg) from None
 
 
@@ -411,10 +416,16 @@ def parse_override(text: str) -> tuple[str, Any]:
 USES: dict[str, dict[str, frozenset | None]] = {
     "run": dict(camera=None, target=None, trial=None, loop=None, control=None, plant=None, output=None),
     "sweep": dict(camera=None, target=None, loop=None, control=None, plant=None, sweep=None, output=None),
-    "reproduce": dict(loop=None, control=None, plant=None, output=None,
-                      trial=frozenset({"noise_px", "seed"})),
-    "worst-case": dict(camera=None, target=None, loop=None, control=None, plant=None, output=None,
-                       trial=frozenset({"start_rotvec_deg", "start_trans_m", "noise_px", "seed"})),
+    "reproduce": dict(loop=None, control=None, plant=None, output=None, trial=frozenset({"noise_px", "seed"})),
+    "worst-case": dict(
+        camera=None,
+        target=None,
+        loop=None,
+        control=None,
+        plant=None,
+        output=None,
+        trial=frozenset({"start_rotvec_deg", "start_trans_m", "noise_px", "seed"}),
+    ),
 }
 
 
@@ -424,15 +435,21 @@ def _check_uses(data: dict, command: str) -> None:
         if section not in uses:
             if section in {f.name for f in dataclasses.fields(Config)}:
                 readers = [c for c, u in USES.items() if section in u]
-                _fail(str(section), f"`jvs {command}` does not read this section (it is for "
-                      f"{', '.join('`jvs ' + c + '`' for c in readers)}); remove it or use that command")
+                _fail(
+                    str(section),
+                    f"`jvs {command}` does not read this section (it is for "
+                    f"{', '.join('`jvs ' + c + '`' for c in readers)}); remove it or use that command",
+                )
             continue  # unknown sections fail in _build with the list of known ones
         keys = uses[section]
         if keys is not None and isinstance(value, dict):
             for k in value:
                 if k not in keys:
-                    _fail(f"{section}.{k}", f"`jvs {command}` does not read this key (it reads "
-                          f"{', '.join(f'{section}.{x}' for x in sorted(keys))}); remove it")
+                    _fail(
+                        f"{section}.{k}",
+                        f"`jvs {command}` does not read this key (it reads "
+                        f"{', '.join(f'{section}.{x}' for x in sorted(keys))}); remove it",
+                    )
 
 
 def from_dict(data: dict | None, overrides: Sequence[str] = (), command: str | None = None) -> Config:
@@ -503,8 +520,11 @@ def to_dict(cfg: Config, command: str | None = None) -> Any:
     out = conv(cfg)
     if command is not None:
         uses = USES[command]
-        out = {s: (v if uses[s] is None else {k: x for k, x in v.items() if k in uses[s]})
-               for s, v in out.items() if s in uses}
+        out = {
+            s: (v if uses[s] is None else {k: x for k, x in v.items() if k in uses[s]})
+            for s, v in out.items()
+            if s in uses
+        }
     return out
 
 
@@ -525,9 +545,7 @@ def build_scene(cfg: Config, dtype=None):
     """The :class:`jvs.loop.Scene` of a config."""
     import jax.numpy as jnp
 
-    from jvs import camera, lie, loop, targets
-
-    from jvs import render, tracking
+    from jvs import camera, lie, loop, render, targets, tracking
 
     dtype = dtype or jnp.float32
     c = cfg.camera
@@ -537,23 +555,27 @@ def build_scene(cfg: Config, dtype=None):
         lens = None
         if any((c.k1, c.k2, c.p1, c.p2)):
             lens = render.Lens.create(k1=c.k1, k2=c.k2, p1=c.p1, p2=c.p2, dtype=dtype)
-        imaging = tracking.Imaging(render.RenderOptions.create(
-            c.psf_sigma_px, c.photometric_noise, lens=lens, quantize=c.quantize, dtype=dtype))
+        imaging = tracking.Imaging(
+            render.RenderOptions.create(
+                c.psf_sigma_px, c.photometric_noise, lens=lens, quantize=c.quantize, dtype=dtype
+            )
+        )
     scene = loop.Scene(
         camera=camera.Camera(a, c.width, c.height),
         target=targets.paper_target(cfg.target.n_directions, cfg.target.scale, dtype=dtype),
-        goal_camera=lie.Pose(
-            jnp.eye(3, dtype=dtype), jnp.array([0.0, 0.0, -cfg.target.distance_m], dtype)
-        ),
+        goal_camera=lie.Pose(jnp.eye(3, dtype=dtype), jnp.array([0.0, 0.0, -cfg.target.distance_m], dtype)),
         imaging=imaging,
     )
     # The goal image must show the whole target, or every trial would end at step 0.
     points = scene.goal_camera.inverse().apply(scene.target.corners)
     _, valid = camera.project(scene.camera, points)
     if not bool(jnp.all(valid)):
-        _fail("target", f"the goal camera does not see the whole target ({int(jnp.sum(~valid))} of "
-              f"{valid.shape[0]} corners outside the {c.width}x{c.height} image or behind the camera): "
-              f"check target.distance_m={cfg.target.distance_m}, target.scale={cfg.target.scale} and the camera")
+        _fail(
+            "target",
+            f"the goal camera does not see the whole target ({int(jnp.sum(~valid))} of "
+            f"{valid.shape[0]} corners outside the {c.width}x{c.height} image or behind the camera): "
+            f"check target.distance_m={cfg.target.distance_m}, target.scale={cfg.target.scale} and the camera",
+        )
     return scene
 
 

@@ -167,4 +167,3 @@ LAWS: dict[str, Law] = {
     "taylor_ostrowski": Law(pose_control, Gains, Gains.default, _pose_gamma_bound),
     "ibvs": Law(ibvs_control, IBVSGains, IBVSGains.default),
 }
-

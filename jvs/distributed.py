@@ -96,7 +96,9 @@ def merge(out_dir: str) -> dict:
         raise ValueError(f"blocks come from sweeps of different sizes: {sorted({s['n'] for s in shares})}")
     count = {s["process_count"] for s in shares}
     if len(count) != 1 or len(shares) != count.pop():
-        raise ValueError(f"expected one block per process, got {len(shares)} blocks of {sorted(s['process_count'] for s in shares)}")
+        raise ValueError(
+            f"expected one block per process, got {len(shares)} blocks of {sorted(s['process_count'] for s in shares)}"
+        )
     order = np.argsort([s["start"] for s in shares])
     ends = [(shares[i]["start"], shares[i]["stop"]) for i in order]
     if ends[0][0] != 0 or ends[-1][1] != shares[0]["n"] or any(a[1] != b[0] for a, b in zip(ends, ends[1:])):

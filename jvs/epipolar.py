@@ -45,9 +45,7 @@ def _null_vector_by_cross(rows: jax.Array) -> jax.Array:
     The largest of the three pairwise cross products is used; it is exact for rank 2 and the
     least-squares null vector's best cheap approximation otherwise.
     """
-    c = jnp.stack(
-        [jnp.cross(rows[0], rows[1]), jnp.cross(rows[1], rows[2]), jnp.cross(rows[2], rows[0])]
-    )
+    c = jnp.stack([jnp.cross(rows[0], rows[1]), jnp.cross(rows[1], rows[2]), jnp.cross(rows[2], rows[0])])
     best = c[jnp.argmax(jnp.sum(c * c, axis=1))]
     return lie.normalize(best)
 
@@ -113,9 +111,7 @@ def _dehomogenize(h: jax.Array) -> jax.Array:
 # --------------------------------------------------------------------------- fundamental matrix
 
 
-def fundamental_matrix(
-    x_target: jax.Array, x_current: jax.Array, weights: jax.Array | None = None
-) -> jax.Array:
+def fundamental_matrix(x_target: jax.Array, x_current: jax.Array, weights: jax.Array | None = None) -> jax.Array:
     """Normalised eight-point algorithm with rank-2 enforcement (Hartley 1997).
 
     Args:
@@ -126,7 +122,9 @@ def fundamental_matrix(
     Returns:
       (3, 3) ``F`` with ``x_targetᵀ F x_current = 0`` (eq 5), rank 2, unit Frobenius norm.
     """
-    _check_pairs(x_target, x_current, 2, 8, "x_target and x_current", "(N, 2) pixel arrays", "the eight-point algorithm")
+    _check_pairs(
+        x_target, x_current, 2, 8, "x_target and x_current", "(N, 2) pixel arrays", "the eight-point algorithm"
+    )
     if weights is None:
         weights = jnp.ones(x_target.shape[0], x_target.dtype)
     t1 = _hartley(x_target, weights)
@@ -234,9 +232,7 @@ def h_infinity_from_vanishing_points(
     p = lie.normalize(v_current @ c_cur.T)
     q = lie.normalize(v_target @ c_tgt.T)
     # (J(q) H p)_k = Σ_ij J(q)_ki p_j H_ij: three rows kron(J(q), pᵀ) per correspondence.
-    design = jax.vmap(lambda qi, pi: (lie.hat(qi)[:, :, None] * pi[None, None, :]).reshape(3, 9))(
-        q, p
-    ).reshape(-1, 9)
+    design = jax.vmap(lambda qi, pi: (lie.hat(qi)[:, :, None] * pi[None, None, :]).reshape(3, 9))(q, p).reshape(-1, 9)
     h_vec = _smallest_eigvec(lie.gram(design))
     h_hat = h_vec.reshape(3, 3)
     h = lie.inv3(c_tgt) @ h_hat @ c_cur
@@ -512,9 +508,7 @@ def estimate_vanishing(ctx: Context, current: cam.Measurement, key: jax.Array) -
     return _finish(ctx, current, h_inf, *_directions(ctx, current, f, h_inf), f=f)
 
 
-def rotation_from_essential(
-    f: jax.Array, a_est: jax.Array, x_target: jax.Array, x_current: jax.Array
-) -> jax.Array:
+def rotation_from_essential(f: jax.Array, a_est: jax.Array, x_target: jax.Array, x_current: jax.Array) -> jax.Array:
     """Rotation of an ordinary calibrated pipeline: decompose ``E = a_estᵀ F a_est``.
 
     With ``E = J(t) R`` and ``‖t‖ = 1``, ``R = cof(E) − J(t) E`` (Horn 1990); the two signs of
@@ -574,9 +568,7 @@ def estimate_oracle(ctx: Context, current: cam.Measurement, key: jax.Array) -> E
     a_t = cam.a_tilde(a, ctx.a_est)
     t = truth.rel.trans
     t1 = lie.normalize(lie.normalize(a_t @ t) + truth.noise * jax.random.normal(k2, (3,), dt))
-    t2 = lie.normalize(
-        lie.normalize(a_t @ (truth.rel.rot.T @ t)) + truth.noise * jax.random.normal(k3, (3,), dt)
-    )
+    t2 = lie.normalize(lie.normalize(a_t @ (truth.rel.rot.T @ t)) + truth.noise * jax.random.normal(k3, (3,), dt))
     return _finish(ctx, current, h_inf, theta, axis, t1, t2)
 
 

@@ -86,9 +86,7 @@ def so3_exp(w: jax.Array) -> jax.Array:
     safe_theta = jnp.sqrt(safe_theta_sq)
     # sin θ / θ and (1 - cos θ) / θ², Taylor-expanded at 0.
     a = jnp.where(small, 1.0 - theta_sq / 6.0, jnp.sin(safe_theta) / safe_theta)
-    b = jnp.where(
-        small, 0.5 - theta_sq / 24.0, (1.0 - jnp.cos(safe_theta)) / safe_theta_sq
-    )
+    b = jnp.where(small, 0.5 - theta_sq / 24.0, (1.0 - jnp.cos(safe_theta)) / safe_theta_sq)
     k = hat(w)
     return jnp.eye(3, dtype=w.dtype) + a * k + b * (k @ k)
 
@@ -188,9 +186,7 @@ def se3_exp(xi: jax.Array) -> Pose:
     small = theta_sq < _SMALL_ANGLE**2
     safe_theta_sq = jnp.where(small, 1.0, theta_sq)
     safe_theta = jnp.sqrt(safe_theta_sq)
-    b = jnp.where(
-        small, 0.5 - theta_sq / 24.0, (1.0 - jnp.cos(safe_theta)) / safe_theta_sq
-    )
+    b = jnp.where(small, 0.5 - theta_sq / 24.0, (1.0 - jnp.cos(safe_theta)) / safe_theta_sq)
     c = jnp.where(
         small,
         1.0 / 6.0 - theta_sq / 120.0,

@@ -111,8 +111,11 @@ class LoopConfig:
             ("law", self.law in control.LAWS, f"one of {list(control.LAWS)}"),
             ("max_steps", isinstance(self.max_steps, int) and self.max_steps >= 1, "an integer ≥ 1"),
             ("dt", self.dt > 0, "> 0"),
-            ("samples_per_edge", isinstance(self.samples_per_edge, int) and self.samples_per_edge >= 2,
-             "an integer ≥ 2 (the two corners)"),
+            (
+                "samples_per_edge",
+                isinstance(self.samples_per_edge, int) and self.samples_per_edge >= 2,
+                "an integer ≥ 2 (the two corners)",
+            ),
             ("stop_d_px", self.stop_d_px >= 0, "≥ 0"),
             ("stop_theta_deg", 0 <= self.stop_theta_deg <= 180, "in [0, 180]"),
             ("gamma", self.gamma >= 0, "≥ 0"),
@@ -211,8 +214,9 @@ class Prepared:
     stop_theta: jax.Array
 
 
-def observe(scene: Scene, cam_pose: lie.Pose, samples: jax.Array, key: jax.Array, noise_px, prev_corners,
-            samples_per_edge: int) -> cam.Measurement:
+def observe(
+    scene: Scene, cam_pose: lie.Pose, samples: jax.Array, key: jax.Array, noise_px, prev_corners, samples_per_edge: int
+) -> cam.Measurement:
     """One image of the target from ``cam_pose`` (world frame) as the controller receives it.
 
     Ideal camera (``scene.imaging`` None): the projections of the corners and of the edge
@@ -222,8 +226,9 @@ def observe(scene: Scene, cam_pose: lie.Pose, samples: jax.Array, key: jax.Array
     if scene.imaging is None:
         return cam.observe(scene.camera, cam_pose, scene.target.corners, samples, key, noise_px)
     prev = cam.Measurement(prev_corners, jnp.zeros(samples.shape[:2] + (2,), prev_corners.dtype), jnp.array(True))
-    return observe_image(scene.camera, cam_pose, scene.target, prev, key, scene.imaging.render, samples_per_edge,
-                         scene.imaging.track)
+    return observe_image(
+        scene.camera, cam_pose, scene.target, prev, key, scene.imaging.render, samples_per_edge, scene.imaging.track
+    )
 
 
 def detect(scene: Scene, cam_pose: lie.Pose) -> jax.Array | None:
@@ -241,8 +246,15 @@ def prepare(scene: Scene, trial: Trial, cfg: LoopConfig) -> Prepared:
     dtype = scene.target.corners.dtype
     samples = scene.target.edge_samples(cfg.samples_per_edge)
     key_goal, key_run = jax.random.split(trial.key)
-    goal_meas = observe(scene, scene.goal_camera, samples, key_goal, trial.noise_px,
-                        detect(scene, scene.goal_camera), cfg.samples_per_edge)
+    goal_meas = observe(
+        scene,
+        scene.goal_camera,
+        samples,
+        key_goal,
+        trial.noise_px,
+        detect(scene, scene.goal_camera),
+        cfg.samples_per_edge,
+    )
     return Prepared(
         mount=cam.mount_pose(trial.calibration),
         goal_tool=goal_tool_pose(scene, trial.calibration),
@@ -275,8 +287,9 @@ def step(plant: Plant, scene: Scene, trial: Trial, cfg: LoopConfig, prep: Prepar
     ctx = prep.ctx
     if estimator.reads_truth:  # analysis-only estimators (the oracle) are handed the true pose
         noise = jnp.asarray(cfg.oracle_noise, prep.samples.dtype)
-        ctx = dataclasses.replace(ctx, truth=epipolar.Truth(scene.goal_camera.inverse().compose(cam_pose),
-                                                            scene.camera.a, noise))
+        ctx = dataclasses.replace(
+            ctx, truth=epipolar.Truth(scene.goal_camera.inverse().compose(cam_pose), scene.camera.a, noise)
+        )
     with jax.named_scope("estimate"):
         est = estimator.estimate(ctx, meas, k_est)
     with jax.named_scope("control"):
@@ -363,8 +376,12 @@ def check_compatible(scene: Scene, trial: Trial, cfg: LoopConfig) -> None:
             "use run_batch (or jax.vmap) for a batch"
         )
     dtype = scene.target.corners.dtype
-    for name, leaf in (("trial.calibration.a_est", trial.calibration.a_est), ("trial.start.trans", trial.start.trans),
-                       ("trial.noise_px", trial.noise_px), ("scene.camera.a", scene.camera.a)):
+    for name, leaf in (
+        ("trial.calibration.a_est", trial.calibration.a_est),
+        ("trial.start.trans", trial.start.trans),
+        ("trial.noise_px", trial.noise_px),
+        ("scene.camera.a", scene.camera.a),
+    ):
         if jnp.result_type(leaf) != dtype:
             raise ValueError(f"{name} is {jnp.result_type(leaf)} but the scene is {dtype}: build both with one dtype")
     law = control.LAWS[cfg.law]
@@ -474,8 +491,12 @@ def make_trial(
       dtype: float dtype of every array (match the scene's).
     """
     cam.check_intrinsics(a_est, "a_est")
-    for name, v in (("start_rotvec", start_rotvec), ("start_trans", start_trans),
-                    ("r_tilde_rotvec", r_tilde_rotvec), ("t_tilde", t_tilde)):
+    for name, v in (
+        ("start_rotvec", start_rotvec),
+        ("start_trans", start_trans),
+        ("r_tilde_rotvec", r_tilde_rotvec),
+        ("t_tilde", t_tilde),
+    ):
         try:
             arr = np.asarray(v, np.float64)
         except (TypeError, ValueError):
@@ -485,8 +506,11 @@ def make_trial(
     for name, v in (("start_rotvec", start_rotvec), ("r_tilde_rotvec", r_tilde_rotvec)):
         if np.linalg.norm(np.asarray(v, np.float64)) > np.pi + 1e-9:
             raise ValueError(f"{name} is a rotation vector in radians; its angle must be ≤ π, got {v!r}")
-    if isinstance(noise_px, bool) or not isinstance(noise_px, (int, float, np.floating, np.integer)) \
-            or not (np.isfinite(noise_px) and noise_px >= 0):
+    if (
+        isinstance(noise_px, bool)
+        or not isinstance(noise_px, (int, float, np.floating, np.integer))
+        or not (np.isfinite(noise_px) and noise_px >= 0)
+    ):
         raise ValueError(f"noise_px must be a finite number ≥ 0, got {noise_px!r}")
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
         raise ValueError(f"seed must be a non-negative integer, got {seed!r}")

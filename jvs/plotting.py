@@ -52,8 +52,9 @@ def heatmaps(summaries, xlabel: str, ylabel: str, path: str, title: str = "") ->
     if "convergence_rate" in summaries:
         summaries = {"": summaries}
     rows = list(summaries.items())
-    fig, axes = plt.subplots(len(rows), len(_PANELS), figsize=(4.2 * len(_PANELS), 3.4 * len(rows)),
-                             squeeze=False, constrained_layout=True)
+    fig, axes = plt.subplots(
+        len(rows), len(_PANELS), figsize=(4.2 * len(_PANELS), 3.4 * len(rows)), squeeze=False, constrained_layout=True
+    )
     for r, (label, s) in enumerate(rows):
         xe, ye = _edges(s["x"]), _edges(s["y"])
         for c, (key, name, cmap, lim) in enumerate(_PANELS):
@@ -92,8 +93,7 @@ def margin_scatter(metrics_by_label: dict, path: str, title: str = "", seed: int
     """
     rng = np.random.default_rng(seed)
     items = list(metrics_by_label.items())
-    fig, axes = plt.subplots(1, len(items), figsize=(5.0 * len(items), 3.6), squeeze=False,
-                             constrained_layout=True)
+    fig, axes = plt.subplots(1, len(items), figsize=(5.0 * len(items), 3.6), squeeze=False, constrained_layout=True)
     for ax, (label, m) in zip(axes[0], items):
         out = np.asarray(m["outcome"])
         margin = np.asarray(m["margin"])

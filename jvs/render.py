@@ -178,7 +178,7 @@ def quads(target: Target) -> tuple[tuple[int, int, int, int], ...]:
             "target must be made of rectangles as jvs.targets.rectangles builds them (corners 4m..4m+3, "
             f"edges (4m+i, 4m+(i+1)%4)); got {n} corners and edges {edges[:8]}..."
         )
-    return tuple(tuple(4 * m + i for i in range(4)) for m in range(n // 4))
+    return tuple((4 * m, 4 * m + 1, 4 * m + 2, 4 * m + 3) for m in range(n // 4))
 
 
 # --------------------------------------------------------------------------- lens model

@@ -341,9 +341,7 @@ def sample(
     a_true = scene.camera.a
     trials = jax.vmap(build_trial, in_axes=(None, 0, 0, 0, None))(a_true, scalars, vectors, noise_keys, gains)
     # gains are shared: give them the batch axis too (every leaf of a batched Trial has one)
-    trials = dataclasses.replace(
-        trials, gains=jax.tree.map(lambda g: jnp.broadcast_to(g, (n,) + jnp.shape(g)), gains)
-    )
+    trials = dataclasses.replace(trials, gains=jax.tree.map(lambda g: jnp.broadcast_to(g, (n,) + jnp.shape(g)), gains))
     params = {k: np.asarray(v) for k, v in scalars.items()}
     return trials, {k: params[k] for k in PARAMS}
 
@@ -357,7 +355,9 @@ def _check_override_values(fixed):
             raise ValueError(f"{name} must be ≥ 0, got min {float(jnp.min(fixed[name]))}")
     for name in ("r_tilde_deg", "start_rot_deg"):
         if name in fixed and not bool(jnp.all((fixed[name] >= 0) & (fixed[name] <= 180))):
-            raise ValueError(f"{name} must be in [0, 180], got {np.asarray(fixed[name]).min()}..{np.asarray(fixed[name]).max()}")
+            raise ValueError(
+                f"{name} must be in [0, 180], got {np.asarray(fixed[name]).min()}..{np.asarray(fixed[name]).max()}"
+            )
 
 
 def grid(

@@ -34,10 +34,20 @@ def cell_summary(metrics: dict, cell: np.ndarray, n_cells: int) -> dict[str, np.
         raise ValueError(f"cell must have shape {metrics['outcome'].shape}, got {cell.shape}")
     if cell.size and (cell.min() < 0 or cell.max() >= n_cells):
         raise ValueError(f"cell indices must lie in [0, {n_cells}), got {cell.min()}..{cell.max()}")
-    out = {k: np.full(n_cells, np.nan) for k in (
-        "convergence_rate", "median_steps", "median_rot_err_deg", "median_trans_err_mm",
-        "median_rot_err_all_deg", "median_trans_err_all_mm", "median_margin", "pd_fraction",
-        "lyap_increase_fraction")}
+    out = {
+        k: np.full(n_cells, np.nan)
+        for k in (
+            "convergence_rate",
+            "median_steps",
+            "median_rot_err_deg",
+            "median_trans_err_mm",
+            "median_rot_err_all_deg",
+            "median_trans_err_all_mm",
+            "median_margin",
+            "pd_fraction",
+            "lyap_increase_fraction",
+        )
+    }
     out["n"] = np.bincount(cell, minlength=n_cells)
     out["counts"] = np.zeros((n_cells, len(outcomes.NAMES)), np.int64)
     np.add.at(out["counts"], (cell, metrics["outcome"]), 1)

@@ -40,9 +40,7 @@ def batch_size(trials: Trial) -> int:
     leaves = jax.tree.leaves(trials)
     sizes = {int(np.shape(leaf)[0]) if np.ndim(leaf) else -1 for leaf in leaves}
     if len(sizes) != 1 or -1 in sizes:
-        raise ValueError(
-            f"trials must have one leading batch axis on every leaf, got leading sizes {sorted(sizes)}"
-        )
+        raise ValueError(f"trials must have one leading batch axis on every leaf, got leading sizes {sorted(sizes)}")
     return sizes.pop()
 
 
@@ -60,9 +58,7 @@ def _runner(cfg: LoopConfig, devices: tuple):
 
         # check_vma=False: the loop's scan starts from constants (replicated) and carries per-trial
         # values (varying); every trial is independent, so nothing crosses devices anyway.
-        f = jax.shard_map(
-            local, mesh=mesh, in_specs=(P(), P(), P("batch")), out_specs=P("batch"), check_vma=False
-        )
+        f = jax.shard_map(local, mesh=mesh, in_specs=(P(), P(), P("batch")), out_specs=P("batch"), check_vma=False)
         _RUNNERS[key] = (jax.jit(f), NamedSharding(mesh, P("batch")), NamedSharding(mesh, P()))
     return _RUNNERS[key]
 

@@ -50,9 +50,7 @@ class Target:
         return p0[:, None, :] + s[None, :, None] * (p1 - p0)[:, None, :]
 
 
-def rectangles(
-    centers, u_dirs, v_dirs, half_sizes, dtype=jnp.float32
-) -> Target:
+def rectangles(centers, u_dirs, v_dirs, half_sizes, dtype=jnp.float32) -> Target:
     """Target made of rectangles, each given by centre, two edge directions and half sizes.
 
     Args:
@@ -90,9 +88,7 @@ def rectangles(
             dir_of_edge.append(len(directions) - 1)
     groups = [[e for e, k in enumerate(dir_of_edge) if k == kk] for kk in range(len(directions))]
     if len({len(g) for g in groups}) != 1:
-        raise ValueError(
-            f"every edge direction must carry the same number of edges, got {[len(g) for g in groups]}"
-        )
+        raise ValueError(f"every edge direction must carry the same number of edges, got {[len(g) for g in groups]}")
     return Target(
         corners=jnp.asarray(np.array(corners), dtype=dtype),
         directions=jnp.asarray(np.array(directions), dtype=dtype),
@@ -135,9 +131,7 @@ def paper_target(n_directions: int = 6, scale: float = 1.0, dtype=jnp.float32) -
         half += [[0.045, 0.035]] * 2
         u_dirs += [d5, d5]
         v_dirs += [d6, d6]
-    target = rectangles(
-        scale * np.array(centers), u_dirs, v_dirs, scale * np.array(half), dtype=dtype
-    )
+    target = rectangles(scale * np.array(centers), u_dirs, v_dirs, scale * np.array(half), dtype=dtype)
     check_target(target)
     return target
 
@@ -159,13 +153,9 @@ def check_target(target: Target, min_abs_det: float = 0.05) -> None:
     centred = corners - corners.mean(axis=0)
     sv = np.linalg.svd(centred, compute_uv=False)
     if sv[-1] < 1e-3 * sv[0]:
-        raise ValueError(
-            "target corners are coplanar: the fundamental matrix is not determined by them"
-        )
+        raise ValueError("target corners are coplanar: the fundamental matrix is not determined by them")
     if dirs.shape[0] < 4:
-        raise ValueError(
-            f"target has {dirs.shape[0]} line directions; H∞ needs at least 4 with no three coplanar"
-        )
+        raise ValueError(f"target has {dirs.shape[0]} line directions; H∞ needs at least 4 with no three coplanar")
     if len(target.lines_by_direction[0]) < 2:
         raise ValueError("each line direction needs at least 2 lines to locate its vanishing point")
     for i, j, k in itertools.combinations(range(dirs.shape[0]), 3):

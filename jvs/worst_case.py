@@ -67,9 +67,7 @@ class Bounds:
     def half_widths(self, dtype=jnp.float32) -> jax.Array:
         b = self
         return jnp.array(
-            [b.log_focal, b.log_focal, b.skew_px, b.pp_px, b.pp_px]
-            + [b.r_tilde_rad] * 3
-            + [b.t_tilde_m] * 2,
+            [b.log_focal, b.log_focal, b.skew_px, b.pp_px, b.pp_px] + [b.r_tilde_rad] * 3 + [b.t_tilde_m] * 2,
             dtype,
         )
 
@@ -90,7 +88,9 @@ def calibration_of(z: jax.Array, a_true: jax.Array) -> cam.Calibration:
     return cam.Calibration(a_est=a_est, r_tilde=lie.so3_exp(z[5:8]), t_tilde=t_tilde)
 
 
-def objective(z, plant: Plant, scene: loop.Scene, base: loop.Trial, cfg: loop.LoopConfig, rot_weight=1.0, trans_weight=1.0):
+def objective(
+    z, plant: Plant, scene: loop.Scene, base: loop.Trial, cfg: loop.LoopConfig, rot_weight=1.0, trans_weight=1.0
+):
     """Tool error after the horizon for calibration ``z`` (degrees·rot_weight + mm·trans_weight)."""
     trial = dataclasses.replace(base, calibration=calibration_of(z, scene.camera.a))
     res = loop.run_trial(plant, scene, trial, cfg)

@@ -150,10 +150,16 @@ def test_mjcf_inertials_match_published_table(mj):
         d.qpos[:] = q
         mujoco.mj_kinematics(m, d)
         for i in range(6):
-            t = dh.fk_numpy(dataclasses.replace(dh.PUMA560, **{
-                k: getattr(dh.PUMA560, k)[: i + 1]
-                for k in ("d", "a", "alpha", "offset", "qlim_lo", "qlim_hi", "qd_max")
-            }), q)
+            t = dh.fk_numpy(
+                dataclasses.replace(
+                    dh.PUMA560,
+                    **{
+                        k: getattr(dh.PUMA560, k)[: i + 1]
+                        for k in ("d", "a", "alpha", "offset", "qlim_lo", "qlim_hi", "qd_max")
+                    },
+                ),
+                q,
+            )
             com = t[:3, :3] @ np.asarray(RTB_COM[i]) + t[:3, 3]
             bid = m.body(f"link{i + 1}").id
             np.testing.assert_allclose(d.xipos[bid], com, atol=1e-9, err_msg=f"link{i + 1} COM")
@@ -187,10 +193,12 @@ def test_jacobian_equals_mujoco_and_finite_differences(mj):
             dq = np.zeros(6)
             dq[i] = eps
             pp, pm = fk(jnp.asarray(q + dq, jnp.float32)), fk(jnp.asarray(q - dq, jnp.float32))
-            col = np.concatenate([
-                np.asarray(lie.so3_log(pm.rot.T @ pp.rot)),
-                np.asarray(p0.rot.T @ (pp.trans - pm.trans)),
-            ]) / (2 * eps)
+            col = np.concatenate(
+                [
+                    np.asarray(lie.so3_log(pm.rot.T @ pp.rot)),
+                    np.asarray(p0.rot.T @ (pp.trans - pm.trans)),
+                ]
+            ) / (2 * eps)
             np.testing.assert_allclose(jb[:, i], col, atol=FD_TOL, err_msg=f"column {i}")
 
 
@@ -274,7 +282,9 @@ def test_mjx_matches_mujoco_c(mjx_arm):
     phys = mjx_arm.data0.qpos.dtype  # MJX follows jax_enable_x64
     data = mjx_arm.data0.replace(qpos=jnp.asarray(q0, phys), ctrl=jnp.asarray(ctrl, phys))
     model = mjx_arm.model.tree_replace({"opt.timestep": jnp.asarray(0.01, phys)})
-    data, _ = jax.jit(lambda x: jax.lax.scan(lambda c, _: (mjx_arm_mod._mjx_step(model, c), None), x, None, length=n))(data)
+    data, _ = jax.jit(lambda x: jax.lax.scan(lambda c, _: (mjx_arm_mod._mjx_step(model, c), None), x, None, length=n))(
+        data
+    )
     np.testing.assert_allclose(data.qpos, d.qpos, atol=MJX_VS_C_QPOS)
     np.testing.assert_allclose(data.qvel, d.qvel, atol=MJX_VS_C_QVEL)
     # servos settle: qvel ≈ ctrl · kv/(kv + b) (no friction feed-forward here)

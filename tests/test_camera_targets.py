@@ -45,9 +45,7 @@ def test_check_intrinsics_accepts_and_returns_float64():
     np.testing.assert_array_equal(out, [[500, 2, 320], [0, 480, 240], [0, 0, 1]])
 
 
-@pytest.mark.parametrize(
-    "bad", [np.eye(3) * 2.0, np.diag([1.0, 1.0, -1.0]), np.eye(2), np.full((3, 3), np.nan)]
-)
+@pytest.mark.parametrize("bad", [np.eye(3) * 2.0, np.diag([1.0, 1.0, -1.0]), np.eye(2), np.full((3, 3), np.nan)])
 def test_check_rotation_rejects(bad):
     with pytest.raises(ValueError, match="r_tilde"):
         cam.check_rotation(bad, "r_tilde")
@@ -65,9 +63,7 @@ def test_check_rotation_accepts():
 
 def test_project_matches_eq2_and_masks():
     camera = cam.Camera(jnp.asarray(A_TRUE))
-    pts = np.array(
-        [[0.1, -0.05, 0.5], [0.0, 0.0, 1.0], [0.1, 0.1, -0.5], [2.0, 0.0, 0.5], [0.0, 0.0, 0.0]]
-    )
+    pts = np.array([[0.1, -0.05, 0.5], [0.0, 0.0, 1.0], [0.1, 0.1, -0.5], [2.0, 0.0, 0.5], [0.0, 0.0, 0.0]])
     pixels, valid = cam.project(camera, jnp.asarray(pts))
     hom = pts[:2] @ A_TRUE.T
     np.testing.assert_allclose(pixels[:2], hom[:, :2] / hom[:, 2:], atol=1e-12)
@@ -221,8 +217,9 @@ X, Y, Z = np.eye(3)
 
 def test_check_target_all_in_one_plane():
     d1, d2 = (X + Y) / np.sqrt(2), (X - Y) / np.sqrt(2)
-    t = _target([_rect([-0.1, 0, 0], X, Y), _rect([0.1, 0, 0], X, Y),
-                 _rect([0, 0.1, 0], d1, d2), _rect([0, -0.1, 0], d1, d2)])
+    t = _target(
+        [_rect([-0.1, 0, 0], X, Y), _rect([0.1, 0, 0], X, Y), _rect([0, 0.1, 0], d1, d2), _rect([0, -0.1, 0], d1, d2)]
+    )
     with pytest.raises(ValueError, match="coplanar"):
         targets.check_target(t)
 
@@ -231,8 +228,14 @@ def test_check_target_directions_coplanar_but_corners_3d():
     """Parallel planes at different depths: corners span 3-D (F fine) but every direction lies in
     z = 0, so the vanishing points are collinear and H∞ is lost."""
     d1, d2 = (X + Y) / np.sqrt(2), (X - Y) / np.sqrt(2)
-    t = _target([_rect([-0.1, 0, 0], X, Y), _rect([0.1, 0, 0.1], X, Y),
-                 _rect([0, 0.1, 0.05], d1, d2), _rect([0, -0.1, 0.15], d1, d2)])
+    t = _target(
+        [
+            _rect([-0.1, 0, 0], X, Y),
+            _rect([0.1, 0, 0.1], X, Y),
+            _rect([0, 0.1, 0.05], d1, d2),
+            _rect([0, -0.1, 0.15], d1, d2),
+        ]
+    )
     with pytest.raises(ValueError, match="directions .* coplanar"):
         targets.check_target(t)
 
@@ -263,8 +266,9 @@ def test_rectangles_unequal_groups_rejected():
 
 
 def test_point_cloud_in_box():
-    pts = np.asarray(targets.point_cloud(jax.random.PRNGKey(1), 500, [0.0, 0.0, 1.0], [0.1, 0.2, 0.3],
-                                         dtype=jnp.float64))
+    pts = np.asarray(
+        targets.point_cloud(jax.random.PRNGKey(1), 500, [0.0, 0.0, 1.0], [0.1, 0.2, 0.3], dtype=jnp.float64)
+    )
     assert pts.shape == (500, 3)
     assert np.all(np.abs(pts - [0, 0, 1.0]) <= [0.1, 0.2, 0.3])
     assert np.all(np.ptp(pts, axis=0) > 0.9 * np.array([0.2, 0.4, 0.6]))

@@ -142,8 +142,17 @@ def _tiny(tmp_path, extra=None, trial=True) -> str:
 def test_cli_run_and_plot(tmp_path):
     out = tmp_path / "run"
     assert cli.main(["run", _tiny(tmp_path), "--out", str(out)]) == 0
-    for name in ("config.yaml", "summary.json", "trajectory.npz", "report.md", "features.png", "errors.png",
-                 "velocities.png", "lyapunov.png", "path3d.png"):
+    for name in (
+        "config.yaml",
+        "summary.json",
+        "trajectory.npz",
+        "report.md",
+        "features.png",
+        "errors.png",
+        "velocities.png",
+        "lyapunov.png",
+        "path3d.png",
+    ):
         assert (out / name).exists(), name
     summary = json.loads((out / "summary.json").read_text())
     assert summary["steps"] <= 30

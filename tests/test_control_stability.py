@@ -17,8 +17,15 @@ A_TRUE = np.array([[500.0, 0.0, 320.0], [0.0, 500.0, 240.0], [0.0, 0.0, 1.0]])
 
 def _est(theta, axis, t_target, t_current, d, dtype=jnp.float64):
     f = lambda x: jnp.asarray(x, dtype)  # noqa: E731
-    return ep.Estimate(h_inf=jnp.eye(3, dtype=dtype), theta=f(theta), axis=f(axis),
-                       t_target=f(t_target), t_current=f(t_current), d=f(d), ok=jnp.array(True))
+    return ep.Estimate(
+        h_inf=jnp.eye(3, dtype=dtype),
+        theta=f(theta),
+        axis=f(axis),
+        t_target=f(t_target),
+        t_current=f(t_current),
+        d=f(d),
+        ok=jnp.array(True),
+    )
 
 
 @pytest.mark.parametrize("literal", [False, True])

@@ -57,8 +57,7 @@ def _truth(a_true, a_est, rv, t):
     r = Rotation.from_rotvec(rv).as_matrix()
     rt_t = np.einsum("nji,nj->ni", r, t)
     h = _det1_np(a_true @ r @ np.linalg.inv(a_true))
-    return dict(theta=theta, axis=_unit(mu @ at.T), t_target=_unit(t @ at.T),
-                t_current=_unit(rt_t @ at.T), h=h, r=r)
+    return dict(theta=theta, axis=_unit(mu @ at.T), t_target=_unit(t @ at.T), t_current=_unit(rt_t @ at.T), h=h, r=r)
 
 
 def _make_batch(scene, rv, t, dtype):
@@ -89,8 +88,18 @@ def batch(request, rng, scene64, scene32):
     ctx = ep.make_context(a_est, goal, lines)
     est = jax.jit(jax.vmap(lambda c: ep.estimate_vanishing(ctx, c, KEY)))(cur)
     truth = _truth(np.asarray(scene.camera.a, np.float64), A_EST_GENERIC, rv, t)
-    return dict(dtype=dtype, scene=scene, goal=goal, cur=cur, est=est, truth=truth,
-                mask=in_front, tnorm=np.linalg.norm(t, axis=1), rv=rv, t=t)
+    return dict(
+        dtype=dtype,
+        scene=scene,
+        goal=goal,
+        cur=cur,
+        est=est,
+        truth=truth,
+        mask=in_front,
+        tnorm=np.linalg.norm(t, axis=1),
+        rv=rv,
+        t=t,
+    )
 
 
 def _angle_between(a, b):
@@ -240,11 +249,15 @@ def test_fit_line_and_vanishing_point_exact():
     np.testing.assert_allclose(np.c_[pts, np.ones(9)] @ line, 0.0, atol=1e-10)
     # three lines through one point, and three parallel lines (common point at infinity)
     vp = np.array([40.0, 70.0])
-    lines = [ep.fit_line(jnp.asarray(np.stack([vp + s * _unit(dd) for s in (10.0, 200.0)])))
-             for dd in ([1, 0.2], [0.3, 1], [-1, 1])]
+    lines = [
+        ep.fit_line(jnp.asarray(np.stack([vp + s * _unit(dd) for s in (10.0, 200.0)])))
+        for dd in ([1, 0.2], [0.3, 1], [-1, 1])
+    ]
     v = np.asarray(ep.vanishing_point(jnp.stack(lines)))
     np.testing.assert_allclose(v[:2] / v[2], vp, atol=1e-8)
-    par = [ep.fit_line(jnp.asarray(np.stack([o + s * d for s in (0.0, 50.0)]))) for o in ([0, 0], [0, 10.0], [5, -30.0])]
+    par = [
+        ep.fit_line(jnp.asarray(np.stack([o + s * d for s in (0.0, 50.0)]))) for o in ([0, 0], [0, 10.0], [5, -30.0])
+    ]
     v = np.asarray(ep.vanishing_point(jnp.stack(par)))
     assert abs(v[2]) < 1e-12
     assert abs(v[0] * d[1] - v[1] * d[0]) < 1e-12
@@ -253,9 +266,15 @@ def test_fit_line_and_vanishing_point_exact():
 def _h_inf_case(rng, a):
     """Directions some of which are parallel to the image plane in one or both frames."""
     r = Rotation.from_rotvec([0.0, 0.0, 0.4]).as_matrix() @ Rotation.from_rotvec([0.05, -0.02, 0.0]).as_matrix()
-    dirs2 = np.array([[1.0, 0.0, 0.0],   # parallel to image plane in frame 2
-                      [0.0, 1.0, 0.0],   # parallel to image plane in frame 2
-                      [0.3, 0.2, 1.0], [-0.5, 0.4, 0.8], [0.6, -0.7, 0.5]])
+    dirs2 = np.array(
+        [
+            [1.0, 0.0, 0.0],  # parallel to image plane in frame 2
+            [0.0, 1.0, 0.0],  # parallel to image plane in frame 2
+            [0.3, 0.2, 1.0],
+            [-0.5, 0.4, 0.8],
+            [0.6, -0.7, 0.5],
+        ]
+    )
     # and one exactly at infinity in frame 1: R d has zero z
     d = np.linalg.solve(r, [0.7, -0.7, 0.0])
     dirs2 = np.vstack([dirs2, d])
@@ -278,16 +297,18 @@ def test_h_infinity_with_points_at_infinity(rng, use_conditioner):
     ref = _det1_np(a @ r @ np.linalg.inv(a))
     np.testing.assert_allclose(h, ref, atol=1e-8 * np.abs(ref).max())
     # and through the full vanishing-point pipeline with the minimal 4 (two at infinity)
-    h4 = np.asarray(ep.h_infinity_from_vanishing_points(jnp.asarray(v_cur[[0, 1, 2, 3]]),
-                                                        jnp.asarray(v_tgt[[0, 1, 2, 3]]), cond))
+    h4 = np.asarray(
+        ep.h_infinity_from_vanishing_points(jnp.asarray(v_cur[[0, 1, 2, 3]]), jnp.asarray(v_tgt[[0, 1, 2, 3]]), cond)
+    )
     np.testing.assert_allclose(h4, ref, atol=1e-8 * np.abs(ref).max())
 
 
 def test_h_infinity_float32_at_infinity(rng):
     a = np.asarray(A_EST_GENERIC)
     r, v_cur, v_tgt = _h_inf_case(rng, a)
-    h = np.asarray(ep.h_infinity_from_vanishing_points(jnp.asarray(v_cur, jnp.float32),
-                                                       jnp.asarray(v_tgt, jnp.float32)))
+    h = np.asarray(
+        ep.h_infinity_from_vanishing_points(jnp.asarray(v_cur, jnp.float32), jnp.asarray(v_tgt, jnp.float32))
+    )
     ref = _det1_np(a @ r @ np.linalg.inv(a))
     assert h.dtype == np.float32
     np.testing.assert_allclose(h, ref, atol=2e-3 * np.abs(ref).max())
@@ -319,8 +340,9 @@ def _rot_and_control(h, a_est):
     """A scalar through rotation_from_h_infinity and pose_control (used for gradients)."""
     theta, axis = ep.rotation_from_h_infinity(h, a_est)
     z = jnp.zeros(3, h.dtype)
-    est = ep.Estimate(h_inf=h, theta=theta, axis=axis, t_target=z, t_current=z,
-                      d=jnp.zeros((), h.dtype), ok=jnp.array(True))
+    est = ep.Estimate(
+        h_inf=h, theta=theta, axis=axis, t_target=z, t_current=z, d=jnp.zeros((), h.dtype), ok=jnp.array(True)
+    )
     tw = control.pose_control(control.Gains.default(h.dtype), None, None, est)
     return theta, axis, tw
 
@@ -335,7 +357,13 @@ def _rot_grads(w, a_est):
         return theta + jnp.sum(tw * jnp.arange(1.0, 7.0, dtype=w.dtype))
 
     theta, axis, tw = _rot_and_control(a @ lie.so3_exp(w) @ jnp.linalg.inv(a), a_est)
-    return theta, axis, tw, jax.grad(f)(w), jax.grad(lambda ae: f(w) * 0 + _rot_and_control(a @ lie.so3_exp(w) @ jnp.linalg.inv(a), ae)[2][0])(a_est)
+    return (
+        theta,
+        axis,
+        tw,
+        jax.grad(f)(w),
+        jax.grad(lambda ae: f(w) * 0 + _rot_and_control(a @ lie.so3_exp(w) @ jnp.linalg.inv(a), ae)[2][0])(a_est),
+    )
 
 
 @pytest.mark.parametrize("theta", [0.0, 1e-8, 1e-4, np.pi - 1e-6, np.pi])
@@ -370,8 +398,13 @@ def test_essential_estimator_exact_with_exact_intrinsics(scene64):
     m = m & (np.linalg.norm(t, axis=1) > 0.005)
     ctx = ep.make_context(a, goal)
     est = jax.jit(jax.vmap(lambda c: ep.estimate_essential(ctx, c, KEY)))(cur)
-    r_e = jax.jit(jax.vmap(lambda c: ep.rotation_from_essential(
-        ep.fundamental_matrix(goal.corners, c.corners), a, goal.corners, c.corners)))(cur)
+    r_e = jax.jit(
+        jax.vmap(
+            lambda c: ep.rotation_from_essential(
+                ep.fundamental_matrix(goal.corners, c.corners), a, goal.corners, c.corners
+            )
+        )
+    )(cur)
     tr = _truth(np.asarray(a), np.asarray(a), rv, t)
     np.testing.assert_allclose(np.asarray(r_e)[m], tr["r"][m], atol=1e-8)
     np.testing.assert_allclose(np.asarray(est.theta)[m], tr["theta"][m], atol=1e-8)

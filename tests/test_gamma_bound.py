@@ -20,8 +20,13 @@ def _lyapunov_rate(gamma, rel, a_true, a_est, r_tilde, t_tilde, points_goal, gai
     proj = lambda p: (p @ a_true.T)[:, :2] / (p @ a_true.T)[:, 2:]  # noqa: E731
     d = lie.safe_norm((proj(points_goal - t) - proj(points_goal)).reshape(-1))  # rotation discounted
     est = epipolar.Estimate(
-        h_inf=jnp.eye(3, dtype=r.dtype), theta=theta, axis=lie.normalize(at @ mu), t_target=lie.normalize(at @ t),
-        t_current=lie.normalize(at @ (r.T @ t)), d=d, ok=jnp.array(True),
+        h_inf=jnp.eye(3, dtype=r.dtype),
+        theta=theta,
+        axis=lie.normalize(at @ mu),
+        t_target=lie.normalize(at @ t),
+        t_current=lie.normalize(at @ (r.T @ t)),
+        d=d,
+        ok=jnp.array(True),
     )
     xi_cam = lie.adjoint(lie.Pose(r_tilde, t_tilde)) @ control.pose_control(gains, None, None, est)  # eq 11
     w_c, v_c = xi_cam[:3], xi_cam[3:]
@@ -51,8 +56,12 @@ def test_half_the_bound_keeps_the_lyapunov_rate_negative():
     dists = rng.uniform(1e-5, 2e-3, n)
     rot = jax.vmap(lie.so3_exp)(jnp.asarray(axes / np.linalg.norm(axes, axis=1, keepdims=True) * angles[:, None]))
     trans = jnp.asarray(dirs / np.linalg.norm(dirs, axis=1, keepdims=True) * dists[:, None])
-    rate = jax.jit(jax.vmap(lambda g, r, t: _lyapunov_rate(g, lie.Pose(r, t), a_true, a_est, r_tilde, t_tilde,
-                                                           points_goal, gains), in_axes=(None, 0, 0)))
+    rate = jax.jit(
+        jax.vmap(
+            lambda g, r, t: _lyapunov_rate(g, lie.Pose(r, t), a_true, a_est, r_tilde, t_tilde, points_goal, gains),
+            in_axes=(None, 0, 0),
+        )
+    )
     assert float(jnp.max(rate(0.5 * bound, rot, trans))) < 0.0
     # the uncorrected eq 14 (no gains, dropped factors) is 1/(8 k_v/k_ω) ≈ 830× larger: too large
     assert float(jnp.max(rate(0.5 * bound * 2.0 / (8 * 3e-4), rot, trans))) > 0.0

@@ -36,14 +36,19 @@ def run():
 
 
 def _trial(scene, a_est, gains):
-    return loop.make_trial(a_est, start_rotvec=(0.1, -0.2, 0.15), start_trans=(0.03, -0.02, 0.05), gains=gains,
-                           dtype=scene.camera.a.dtype)
+    return loop.make_trial(
+        a_est, start_rotvec=(0.1, -0.2, 0.15), start_trans=(0.03, -0.02, 0.05), gains=gains, dtype=scene.camera.a.dtype
+    )
 
 
 def test_ibvs_converges_with_exact_calibration(run):
     scene = loop.default_scene()
-    res = run(KinematicPlant(), scene, _trial(scene, scene.camera.a, control.IBVSGains.default()),
-              loop.LoopConfig(max_steps=300, law="ibvs"))
+    res = run(
+        KinematicPlant(),
+        scene,
+        _trial(scene, scene.camera.a, control.IBVSGains.default()),
+        loop.LoopConfig(max_steps=300, law="ibvs"),
+    )
     assert int(res.outcome) == outcomes.CONVERGED
     assert float(res.trans_err_mm) < 1.0 and float(res.rot_err_deg) < 0.2
 
@@ -54,7 +59,9 @@ def test_paper_law_is_robust_where_ibvs_is_slowed(run):
     a1 = [[100.0, 0.0, 220.0], [0.0, 100.0, 340.0], [0.0, 0.0, 1.0]]
     cfg = loop.LoopConfig(max_steps=600)
     to = run(KinematicPlant(), scene, _trial(scene, a1, control.Gains.default()), cfg)
-    ib = run(KinematicPlant(), scene, _trial(scene, a1, control.IBVSGains.default()), dataclasses.replace(cfg, law="ibvs"))
+    ib = run(
+        KinematicPlant(), scene, _trial(scene, a1, control.IBVSGains.default()), dataclasses.replace(cfg, law="ibvs")
+    )
     assert int(to.outcome) == outcomes.CONVERGED
     assert int(ib.outcome) != outcomes.CONVERGED and float(ib.trans_err_mm) > 10 * float(to.trans_err_mm)
 
@@ -71,7 +78,11 @@ def test_config_builds_ibvs_and_validates():
         cfgmod.from_dict({"loop": {"law": "ibvs"}, "control": {"k_omega": 1.0}})
     with pytest.raises(ValueError, match="law 'taylor_ostrowski' needs trial.gains of type Gains"):
         scene = loop.default_scene()
-        loop.run_trial(KinematicPlant(), scene, _trial(scene, scene.camera.a, control.IBVSGains.default()),
-                       loop.LoopConfig(max_steps=2))
+        loop.run_trial(
+            KinematicPlant(),
+            scene,
+            _trial(scene, scene.camera.a, control.IBVSGains.default()),
+            loop.LoopConfig(max_steps=2),
+        )
     with pytest.raises(ValueError, match="interaction"):
         control.IBVSGains(jnp.asarray(1.0), jnp.asarray(0.5), "average")

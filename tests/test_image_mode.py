@@ -29,8 +29,9 @@ def run():
 
 
 def _trial(start_trans=(0.02, -0.01, 0.03)):
-    return loop.make_trial([[450, 0, 330], [0, 520, 250], [0, 0, 1]], start_rotvec=(0.03, -0.05, 0.04),
-                           start_trans=start_trans, seed=1)
+    return loop.make_trial(
+        [[450, 0, 330], [0, 520, 250], [0, 0, 1]], start_rotvec=(0.03, -0.05, 0.04), start_trans=start_trans, seed=1
+    )
 
 
 def test_image_mode_tracks_what_the_ideal_camera_sees(scenes, run):

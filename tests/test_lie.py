@@ -73,8 +73,7 @@ def test_so3_exp_and_log_match_scipy(rng):
     np.testing.assert_allclose(r, r_ref, atol=TOL64)
     logs = _VLOG(jnp.asarray(r_ref))
     np.testing.assert_allclose(logs, rvs, atol=1e-10)
-    np.testing.assert_allclose(_VANGLE(jnp.asarray(r_ref)),
-                               np.linalg.norm(rvs, axis=1), atol=1e-12)
+    np.testing.assert_allclose(_VANGLE(jnp.asarray(r_ref)), np.linalg.norm(rvs, axis=1), atol=1e-12)
 
 
 @pytest.mark.parametrize("theta", [0.0, 1e-9, 1e-6, 5e-4, 0.999e-3, 1.001e-3, 1e-2])
@@ -179,16 +178,16 @@ def test_pose_compose_inverse_apply(rng):
     g1, g2, g3 = (_random_pose(rng) for _ in range(3))
     m1, m2, m3 = (_se3_matrix(g) for g in (g1, g2, g3))
     np.testing.assert_allclose(_se3_matrix(g1.compose(g2)), m1 @ m2, atol=TOL64)
-    np.testing.assert_allclose(_se3_matrix(g1.compose(g2).compose(g3)),
-                               _se3_matrix(g1.compose(g2.compose(g3))), atol=1e-12)
+    np.testing.assert_allclose(
+        _se3_matrix(g1.compose(g2).compose(g3)), _se3_matrix(g1.compose(g2.compose(g3))), atol=1e-12
+    )
     np.testing.assert_allclose(_se3_matrix(g1.inverse()), np.linalg.inv(m1), atol=1e-12)
     np.testing.assert_allclose(_se3_matrix(g1.compose(g1.inverse())), np.eye(4), atol=1e-12)
     np.testing.assert_allclose(_se3_matrix(g1.inverse().compose(g1)), np.eye(4), atol=1e-12)
     pts = rng.normal(size=(5, 3))
     hom = np.c_[pts, np.ones(5)]
     np.testing.assert_allclose(g1.apply(jnp.asarray(pts)), (hom @ m1.T)[:, :3], atol=1e-12)
-    np.testing.assert_allclose(g1.compose(g2).apply(jnp.asarray(pts)),
-                               g1.apply(g2.apply(jnp.asarray(pts))), atol=1e-12)
+    np.testing.assert_allclose(g1.compose(g2).apply(jnp.asarray(pts)), g1.apply(g2.apply(jnp.asarray(pts))), atol=1e-12)
     np.testing.assert_allclose(g1.rotate(jnp.asarray(pts)), pts @ m1[:3, :3].T, atol=1e-12)
     ident = lie.Pose.identity(jnp.float64)
     np.testing.assert_allclose(_se3_matrix(ident.compose(g1)), m1, atol=0)
@@ -197,11 +196,13 @@ def test_pose_compose_inverse_apply(rng):
 def test_se3_exp_matches_matrix_exponential(rng):
     for scale in (1e-5, 0.5, 2.0):
         xi = rng.normal(size=6) * scale
-        np.testing.assert_allclose(_se3_matrix(lie.se3_exp(jnp.asarray(xi))),
-                                   scipy.linalg.expm(_twist_matrix(xi)), atol=1e-12)
+        np.testing.assert_allclose(
+            _se3_matrix(lie.se3_exp(jnp.asarray(xi))), scipy.linalg.expm(_twist_matrix(xi)), atol=1e-12
+        )
     xi = np.r_[np.zeros(3), 0.1, -0.2, 0.3]  # pure translation, θ = 0 exactly
-    np.testing.assert_allclose(_se3_matrix(lie.se3_exp(jnp.asarray(xi))),
-                               scipy.linalg.expm(_twist_matrix(xi)), atol=1e-15)
+    np.testing.assert_allclose(
+        _se3_matrix(lie.se3_exp(jnp.asarray(xi))), scipy.linalg.expm(_twist_matrix(xi)), atol=1e-15
+    )
 
 
 def test_adjoint_maps_twists(rng):

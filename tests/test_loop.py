@@ -18,8 +18,7 @@ from jvs import lie, loop, outcomes, stability
 CFG = loop.LoopConfig(max_steps=300)
 START = dict(start_rotvec=(0.1, -0.1, 0.15), start_trans=(0.03, -0.02, 0.05))  # ~12°, 6 cm
 # "displaced from its original configuration by approximately 30 degrees and 10 centimetres"
-MOUNT_30DEG_10CM = dict(r_tilde_rotvec=tuple(np.deg2rad(30.0) * np.array([0.6, 0.0, 0.8])),
-                        t_tilde=(0.06, -0.05, 0.06))
+MOUNT_30DEG_10CM = dict(r_tilde_rotvec=tuple(np.deg2rad(30.0) * np.array([0.6, 0.0, 0.8])), t_tilde=(0.06, -0.05, 0.06))
 
 
 def _a_true(scene):
@@ -39,8 +38,7 @@ CASES = {
 def test_converges(case, scene64, plant, run_trial_jit):
     kw = CASES[case](_a_true(scene64))
     trial = loop.make_trial(dtype=jnp.float64, **START, **kw)
-    margin = float(stability.theorem1_margin(scene64.camera.a, trial.calibration.a_est,
-                                             trial.calibration.r_tilde))
+    margin = float(stability.theorem1_margin(scene64.camera.a, trial.calibration.a_est, trial.calibration.r_tilde))
     assert margin > 0  # the theorem applies
     res = run_trial_jit(plant, scene64, trial, CFG)
     assert int(res.outcome) == outcomes.CONVERGED, res
@@ -72,10 +70,14 @@ def test_does_not_converge_beyond_90_degrees(deg, scene64, plant, run_trial_jit)
     """R̃ rotates commands by more than 90° about x while the error is about y: Theorem 1's
     margin is negative and the loop must not converge (it runs away or loses the features)."""
     a = _a_true(scene64)
-    trial = loop.make_trial(a, start_rotvec=(0.0, 0.12, 0.0), start_trans=(0.0, 0.03, 0.04),
-                            r_tilde_rotvec=(np.deg2rad(deg), 0.0, 0.0), dtype=jnp.float64)
-    margin = float(stability.theorem1_margin(scene64.camera.a, trial.calibration.a_est,
-                                             trial.calibration.r_tilde))
+    trial = loop.make_trial(
+        a,
+        start_rotvec=(0.0, 0.12, 0.0),
+        start_trans=(0.0, 0.03, 0.04),
+        r_tilde_rotvec=(np.deg2rad(deg), 0.0, 0.0),
+        dtype=jnp.float64,
+    )
+    margin = float(stability.theorem1_margin(scene64.camera.a, trial.calibration.a_est, trial.calibration.r_tilde))
     assert margin < 0
     res = run_trial_jit(plant, scene64, trial, CFG)
     assert int(res.outcome) != outcomes.CONVERGED, res
@@ -85,8 +87,9 @@ def test_does_not_converge_beyond_90_degrees(deg, scene64, plant, run_trial_jit)
 def _trials(a, dtype):
     specs = [
         dict(a_est=a, noise_px=0.0, seed=0, **START),
-        dict(a_est=A_EST_PAPER_1, noise_px=0.3, seed=1, start_rotvec=(0.05, 0.1, -0.1),
-             start_trans=(-0.02, 0.03, 0.04)),
+        dict(
+            a_est=A_EST_PAPER_1, noise_px=0.3, seed=1, start_rotvec=(0.05, 0.1, -0.1), start_trans=(-0.02, 0.03, 0.04)
+        ),
         dict(a_est=A_EST_PAPER_3, noise_px=0.1, seed=2, **MOUNT_30DEG_10CM, **START),
     ]
     return [loop.make_trial(dtype=dtype, **s) for s in specs]
@@ -102,8 +105,7 @@ def test_batch_equals_loop_of_single_trials(scene64, plant, run_trial_jit, run_b
         assert int(batch.outcome[i]) == int(one.outcome)
         assert int(batch.steps[i]) == int(one.steps)
         for name in ("rot_err_deg", "trans_err_mm", "d_final", "lyap_rate_max", "lyap_rate_min"):
-            np.testing.assert_allclose(getattr(batch, name)[i], getattr(one, name), rtol=1e-7, atol=1e-6,
-                                       err_msg=name)
+            np.testing.assert_allclose(getattr(batch, name)[i], getattr(one, name), rtol=1e-7, atol=1e-6, err_msg=name)
     # the trials really differ
     assert len({round(float(x), 6) for x in batch.trans_err_mm}) == 3
 
@@ -149,8 +151,13 @@ def grad_fns(scene64, plant):
 
     def final_err(a_est):
         cal = base.calibration
-        trial = loop.Trial(calibration=type(cal)(a_est, cal.r_tilde, cal.t_tilde), start=base.start,
-                           noise_px=base.noise_px, key=base.key, gains=base.gains)
+        trial = loop.Trial(
+            calibration=type(cal)(a_est, cal.r_tilde, cal.t_tilde),
+            start=base.start,
+            noise_px=base.noise_px,
+            key=base.key,
+            gains=base.gains,
+        )
         return loop.run_trial(plant, scene64, trial, GRAD_CFG).trans_err_mm
 
     return jax.jit(final_err), jax.jit(jax.grad(final_err)), base.calibration.a_est

@@ -119,8 +119,18 @@ def test_reproduce_refuses_negative_trials(capsys):
     [
         ({"target": {"distance_m": 0.05}}, "target", "does not see the whole target"),
         ({"camera": {"skew": 1e9}}, "target", "does not see the whole target"),
-        ({"sweep": {"grid": {"x": {"name": "noise_px", "low": 0, "high": 1, "n": 2},
-                             "y": {"name": "noise_px", "low": 0, "high": 1, "n": 2}}}}, "sweep.grid.y", "same parameter"),
+        (
+            {
+                "sweep": {
+                    "grid": {
+                        "x": {"name": "noise_px", "low": 0, "high": 1, "n": 2},
+                        "y": {"name": "noise_px", "low": 0, "high": 1, "n": 2},
+                    }
+                }
+            },
+            "sweep.grid.y",
+            "same parameter",
+        ),
         ({"sweep": {"grid": {"x": {"name": "noise_px", "low": 0, "high": 1}}}}, "sweep.grid.x", "missing key(s) n"),
     ],
 )
@@ -162,7 +172,11 @@ def test_run_trial_names_a_batched_trial_and_mixed_dtypes():
     cfg = loop.LoopConfig(max_steps=2)
     with pytest.raises(ValueError, match="single trial.*run_batch"):
         loop.run_trial(KinematicPlant(), scene, batch, cfg)
-    t64 = loop.make_trial(np.asarray(scene.camera.a), start_trans=(0.01, 0.0, 0.0), dtype=jnp.float64,
-                          gains=control.Gains.default(jnp.float64))
+    t64 = loop.make_trial(
+        np.asarray(scene.camera.a),
+        start_trans=(0.01, 0.0, 0.0),
+        dtype=jnp.float64,
+        gains=control.Gains.default(jnp.float64),
+    )
     with pytest.raises(ValueError, match="trial.calibration.a_est is float64 but the scene is float32"):
         loop.run_trial(KinematicPlant(), scene, t64, cfg)

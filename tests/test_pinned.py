@@ -38,7 +38,9 @@ def _trials(scene) -> loop.Trial:
 @pytest.mark.parametrize("plant_name", ["kinematic", "arm"])
 @pytest.mark.parametrize("estimator", ["vanishing", "essential", "oracle"])
 def test_pinned_batch(scene64, plant_name, estimator):
-    plant = KinematicPlant() if plant_name == "kinematic" else make_kinematic_arm(scene64.goal_camera, dtype=jnp.float64)
+    plant = (
+        KinematicPlant() if plant_name == "kinematic" else make_kinematic_arm(scene64.goal_camera, dtype=jnp.float64)
+    )
     cfg = loop.LoopConfig(estimator=estimator, max_steps=120, oracle_noise=0.01)
     r = jax.jit(loop.run_batch)(plant, scene64, _trials(scene64), cfg)
     prefix = f"{plant_name}/{estimator}"

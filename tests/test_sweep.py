@@ -86,7 +86,9 @@ def test_sampled_calibration_matches_parameters(scene):
     np.testing.assert_allclose(a_est[:, 0, 1], p["skew_px"], atol=1e-5)
     off = np.hypot(a_est[:, 0, 2] - a[0, 2], a_est[:, 1, 2] - a[1, 2])
     np.testing.assert_allclose(off, p["pp_offset_px"], atol=1e-3)
-    ang = np.degrees(np.arccos(np.clip((np.trace(np.asarray(trials.calibration.r_tilde), axis1=1, axis2=2) - 1) / 2, -1, 1)))
+    ang = np.degrees(
+        np.arccos(np.clip((np.trace(np.asarray(trials.calibration.r_tilde), axis1=1, axis2=2) - 1) / 2, -1, 1))
+    )
     np.testing.assert_allclose(ang, p["r_tilde_deg"], atol=0.05)
     np.testing.assert_allclose(np.linalg.norm(trials.calibration.t_tilde, axis=1) * 1e3, p["t_tilde_mm"], rtol=1e-5)
     np.testing.assert_allclose(np.linalg.norm(trials.start.trans, axis=1) * 1e3, p["start_trans_mm"], rtol=1e-5)
@@ -176,14 +178,23 @@ def test_resume_after_interruption_equals_uninterrupted(scene, batch, reference,
             raise KeyboardInterrupt
 
     with pytest.raises(KeyboardInterrupt):
-        _sweep(KinematicPlant(), scene, batch[0], CFG, chunk_size=10, out_dir=out, progress=False,
-                 on_chunk=stop_after_two)
+        _sweep(
+            KinematicPlant(), scene, batch[0], CFG, chunk_size=10, out_dir=out, progress=False, on_chunk=stop_after_two
+        )
     names = sorted(os.listdir(out))
     assert names == ["chunk_00000.npz", "chunk_00001.npz", "manifest.json"], names  # no partial file
 
     resumed_seen = []
-    resumed = _sweep(KinematicPlant(), scene, batch[0], CFG, chunk_size=10, out_dir=out, progress=False,
-                       on_chunk=lambda i, d: resumed_seen.append(i))
+    resumed = _sweep(
+        KinematicPlant(),
+        scene,
+        batch[0],
+        CFG,
+        chunk_size=10,
+        out_dir=out,
+        progress=False,
+        on_chunk=lambda i, d: resumed_seen.append(i),
+    )
     assert resumed_seen == [2]  # only the missing chunk ran
     _assert_same(resumed, reference)
 
@@ -193,8 +204,16 @@ def test_resume_after_interruption_equals_uninterrupted(scene, batch, reference,
     with open(os.path.join(out, "chunk_00002.npz.tmp.999"), "wb") as fh:
         fh.write(b"half a file")
     again_seen = []
-    again = _sweep(KinematicPlant(), scene, batch[0], CFG, chunk_size=10, out_dir=out, progress=False,
-                     on_chunk=lambda i, d: again_seen.append(i))
+    again = _sweep(
+        KinematicPlant(),
+        scene,
+        batch[0],
+        CFG,
+        chunk_size=10,
+        out_dir=out,
+        progress=False,
+        on_chunk=lambda i, d: again_seen.append(i),
+    )
     assert again_seen == [1]
     assert not any(".tmp." in n for n in os.listdir(out))
     _assert_same(again, reference)
@@ -206,8 +225,15 @@ def test_resume_after_interruption_equals_uninterrupted(scene, batch, reference,
     with pytest.raises(ValueError, match="chunk_size"):
         _sweep(KinematicPlant(), scene, batch[0], CFG, chunk_size=12, out_dir=out, progress=False)
     with pytest.raises(ValueError, match="inputs_hash"):
-        _sweep(KinematicPlant(), scene, batch[0], loop.LoopConfig(estimator="oracle", max_steps=41),
-                 chunk_size=10, out_dir=out, progress=False)
+        _sweep(
+            KinematicPlant(),
+            scene,
+            batch[0],
+            loop.LoopConfig(estimator="oracle", max_steps=41),
+            chunk_size=10,
+            out_dir=out,
+            progress=False,
+        )
 
 
 _SHARDED = textwrap.dedent(
@@ -298,8 +324,13 @@ def test_plotting_writes_pngs(reference, batch, tmp_path):
 
     p = batch[1]
     cell = (p["r_tilde_deg"] > 60).astype(int) * 2 + (p["focal_scale_x"] > 1.0).astype(int)
-    params = dict(p, grid_ix=cell % 2, grid_iy=cell // 2, grid_x=np.where(cell % 2, 1.2, 0.9),
-                  grid_y=np.where(cell // 2, 90.0, 30.0))
+    params = dict(
+        p,
+        grid_ix=cell % 2,
+        grid_iy=cell // 2,
+        grid_x=np.where(cell % 2, 1.2, 0.9),
+        grid_y=np.where(cell // 2, 90.0, 30.0),
+    )
     g = summary.grid_summary(reference, params)
     path = plotting.heatmaps(g, "focal scale", "R̃ angle (deg)", str(tmp_path / "map.png"), title="t")
     assert os.path.getsize(path) > 1000
@@ -310,8 +341,9 @@ def test_plotting_writes_pngs(reference, batch, tmp_path):
 def test_grid_on_focal_scale_x_keeps_y_tied():
     scene = loop.default_scene()
     dist = sampling.TrialDistribution(focal_scale_x=(0.5, 2.0))  # focal_scale_y None: tied to x
-    trials, params = sampling.grid(dist, scene, sampling.Axis("focal_scale_x", 0.5, 2.0, 3),
-                                   sampling.Axis("skew_px", 0.0, 0.0, 1), per_cell=2)
+    trials, params = sampling.grid(
+        dist, scene, sampling.Axis("focal_scale_x", 0.5, 2.0, 3), sampling.Axis("skew_px", 0.0, 0.0, 1), per_cell=2
+    )
     a = np.asarray(trials.calibration.a_est)
     np.testing.assert_allclose(a[:, 1, 1] / a[:, 0, 0], 1.0, rtol=1e-6)
     np.testing.assert_allclose(params["focal_scale_y"], params["focal_scale_x"])
@@ -320,8 +352,13 @@ def test_grid_on_focal_scale_x_keeps_y_tied():
 def test_results_do_not_depend_on_chunk_size_vanishing(scene):
     """The docs' promise: a trial's result is bitwise independent of chunk_size (every compiled
     call runs one fixed block), here with the image-only estimator, noise and early exit."""
-    dist = sampling.TrialDistribution(focal_scale_x=(0.7, 1.4), r_tilde_deg=(0.0, 40.0), noise_px=(0.0, 0.3),
-                                      start_rot_deg=(2.0, 8.0), start_trans_mm=(5.0, 30.0))
+    dist = sampling.TrialDistribution(
+        focal_scale_x=(0.7, 1.4),
+        r_tilde_deg=(0.0, 40.0),
+        noise_px=(0.0, 0.3),
+        start_rot_deg=(2.0, 8.0),
+        start_trans_mm=(5.0, 30.0),
+    )
     trials, _ = sampling.sample(dist, scene, 13, seed=11)
     cfg = loop.LoopConfig(estimator="vanishing", max_steps=60, stop_d_px=15.0, stop_theta_deg=180.0, early_exit=True)
     runs = [_sweep(KinematicPlant(), scene, trials, cfg, chunk_size=c, progress=False) for c in (3, 5, 13)]

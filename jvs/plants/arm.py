@@ -38,8 +38,9 @@ from jvs import lie, outcomes
 from jvs.plants import dh as dhk
 
 
-def place_base(goal_tool: lie.Pose, q_nom=dhk.PUMA560_QN, dh: dhk.DHParams = dhk.PUMA560,
-               tool: lie.Pose | None = None) -> lie.Pose:
+def place_base(
+    goal_tool: lie.Pose, q_nom=dhk.PUMA560_QN, dh: dhk.DHParams = dhk.PUMA560, tool: lie.Pose | None = None
+) -> lie.Pose:
     """Base placement at which the arm reaches ``goal_tool`` in its nominal configuration.
 
     ``base = goal_tool ∘ FK(q_nom)⁻¹``: the goal is then reached at ``q_nom`` exactly, away
@@ -253,9 +254,7 @@ def arm_fields(goal_tool, q_nom, dh, tool, w_damp, lam_max, w_min, dtype) -> dic
     base = place_base(goal_tool, q_nom, dh, tool)
     w_nom = float(dhk.manipulability(dhk.fk_and_body_jacobian(dh, jnp.asarray(q_nom, dtype), tool)[1]))
     if w_nom <= w_min:
-        raise ValueError(
-            f"q_nom has manipulability {w_nom:.3g} ≤ w_min={w_min}: the goal would be singular"
-        )
+        raise ValueError(f"q_nom has manipulability {w_nom:.3g} ≤ w_min={w_min}: the goal would be singular")
     q_lo, q_hi, qd_max = dhk.limits(dh, dtype)
     return dict(
         base=base,

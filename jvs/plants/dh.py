@@ -136,9 +136,7 @@ def fk(dh: DHParams, q: jax.Array, tool: lie.Pose | None = None) -> lie.Pose:
     return flange if tool is None else flange.compose(tool)
 
 
-def fk_and_body_jacobian(
-    dh: DHParams, q: jax.Array, tool: lie.Pose | None = None
-) -> tuple[lie.Pose, jax.Array]:
+def fk_and_body_jacobian(dh: DHParams, q: jax.Array, tool: lie.Pose | None = None) -> tuple[lie.Pose, jax.Array]:
     """Tool pose and tool body Jacobian from one pass over the chain.
 
     Column ``i`` of the base-frame geometric Jacobian is ``(z_i, z_i × (p − o_i))`` for the axis

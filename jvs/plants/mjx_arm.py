@@ -62,7 +62,6 @@ def load_mj_model(timestep: float | None = None, kv=None):
     return m
 
 
-
 @jax.tree_util.register_dataclass
 @dataclasses.dataclass(frozen=True)
 class MJXArm(ArmBase):
@@ -133,7 +132,6 @@ def _mjx_step(model, data):
         return mjx.step(model, data)
 
 
-
 # ---------------------------------------------------------------------------- constructor
 
 
@@ -181,9 +179,7 @@ def make_mjx_arm(
         raise ValueError(f"control_dt and timestep must be > 0, got {control_dt!r}, {timestep!r}")
     substeps = int(round(control_dt / timestep))
     if substeps < 1 or abs(substeps * timestep - control_dt) > 1e-9 * max(1.0, control_dt) + 1e-12:
-        raise ValueError(
-            f"control_dt={control_dt} must be a whole multiple of timestep={timestep}"
-        )
+        raise ValueError(f"control_dt={control_dt} must be a whole multiple of timestep={timestep}")
     if not (isinstance(solver_iterations, int) and solver_iterations >= 1):
         raise ValueError(f"solver_iterations must be an int ≥ 1, got {solver_iterations!r}")
     m = load_mj_model(timestep=timestep, kv=kv)

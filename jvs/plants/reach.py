@@ -51,8 +51,9 @@ def check_reachable(plant: ArmBase, tool_poses: lie.Pose, what: str = "tool pose
       ValueError: naming the first unreachable pose, its position and the reason.
     """
     if jnp.ndim(tool_poses.trans) != 2:
-        raise ValueError(f"tool_poses must be a batch of poses (leading axis), got trans of shape "
-                         f"{jnp.shape(tool_poses.trans)}")
+        raise ValueError(
+            f"tool_poses must be a batch of poses (leading axis), got trans of shape {jnp.shape(tool_poses.trans)}"
+        )
     r = _reach_batch(plant, tool_poses)
     q, res = np.asarray(r.q, np.float64), np.asarray(r.residual, np.float64)
     trans = np.asarray(tool_poses.trans)
