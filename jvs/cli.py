@@ -129,7 +129,10 @@ def _write_common(out: str, cfg: cfgmod.Config, command: str, summary: dict, rep
 
 
 def _load(args, command: str) -> cfgmod.Config:
-    cfg = cfgmod.load(args.config, list(args.overrides), command)
+    data = cfgmod.read_yaml(args.config)
+    if data is None:
+        _say(command, f"{args.config} is empty: every key takes its default (`jvs config --for {command}` lists them)")
+    cfg = cfgmod.from_dict(data, list(args.overrides), command)
     if getattr(args, "out", None):
         cfg = dataclasses.replace(cfg, output=dataclasses.replace(cfg.output, dir=args.out))
     return cfg
