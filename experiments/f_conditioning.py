@@ -23,6 +23,7 @@ Usage::
     python experiments/f_conditioning.py accuracy [--poses 200]
     python experiments/f_conditioning.py timing [--batch 4096]
     python experiments/f_conditioning.py sweeps
+    python experiments/f_conditioning.py lm
 """
 
 from __future__ import annotations
@@ -290,9 +291,30 @@ def sweeps_check(seed: int) -> None:
                 print(f"{np.dtype(dtype).name} κ8={cond:.0e} σ9/σ8={gap}: " + ", ".join(row), flush=True)
 
 
+def lm_iterations(seed: int) -> None:
+    """Mean Sampson cost after k LM iterations over the eight-point's (SAMPSON_ITERATIONS)."""
+    p1, a = scene_points()
+    cost = jax.jit(jax.vmap(lambda f, u, v: jnp.sum(ns.sampson_errors(f, u, v) ** 2)))
+    f8 = jax.jit(jax.vmap(ns.fundamental_matrix_qr))
+    fns = {
+        k: jax.jit(jax.vmap(lambda f, u, v, k=k: ns.refine_fundamental_sampson(f, u, v, iterations=k)))
+        for k in (1, 2, 3, 4, 6, 10)
+    }
+    for sigma in (0.1, 0.5, 1.0):
+        for b in (5, 20, 100):
+            rng = np.random.default_rng(seed)
+            r, t = poses(rng, 50, 1e-3 * b)
+            x1, x2, _ = measurements(p1, a, r, t, sigma, rng)
+            x1, x2 = jnp.asarray(x1), jnp.asarray(x2)
+            f0 = f8(x1, x2)
+            c0 = np.asarray(cost(f0, x1, x2))
+            row = [f"{k}:{np.mean(np.asarray(cost(fn(f0, x1, x2), x1, x2)) / c0):.4f}" for k, fn in fns.items()]
+            print(f"σ={sigma} b={b}mm mean cost ratio after k iterations: " + " ".join(row), flush=True)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("what", choices=["accuracy", "timing", "sweeps"])
+    parser.add_argument("what", choices=["accuracy", "timing", "sweeps", "lm"])
     parser.add_argument("--poses", type=int, default=200)
     parser.add_argument("--batch", type=int, default=4096)
     parser.add_argument("--repeats", type=int, default=7)
@@ -302,6 +324,8 @@ def main() -> None:
         accuracy(args.poses, args.seed)
     elif args.what == "timing":
         timing(args.batch, args.repeats)
+    elif args.what == "lm":
+        lm_iterations(args.seed)
     else:
         sweeps_check(args.seed)
 

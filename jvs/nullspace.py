@@ -55,9 +55,11 @@ JACOBI_SWEEPS = 8
 # 0.97⁵¹² ≈ 2e-7) costs three 9 × 9 products more. The Jacobi route needs no gap.
 INVERSE_SQUARINGS = 8
 
-# Levenberg–Marquardt iterations of the Sampson refinement: from the normalised eight-point
-# start the Sampson cost stops decreasing after 3–4 iterations at 0.1–1 px noise
-# (docs/f_conditioning.md); 6 leave margin for the rejected (damped) steps.
+# Levenberg–Marquardt iterations of the Sampson refinement. Mean Sampson cost relative to the
+# normalised eight-point's, 50 poses, 24 corners (experiments/f_conditioning.py lm): after 1, 3,
+# 6, 10 iterations 0.833, 0.820, 0.811, 0.811 at σ = 0.1 px, 100 mm; 0.836, 0.766, 0.721, 0.706
+# at σ = 0.5 px, 5 mm (weakly determined F: the cost keeps falling slowly). Most of the gain is
+# in the first iteration; 6 is within 1 % of 10 where F is determined.
 SAMPSON_ITERATIONS = 6
 
 

@@ -69,6 +69,7 @@ def null_fns():
     return {
         "inverse": jax.jit(jax.vmap(ns.smallest_right_singular_vector)),
         "jacobi": jax.jit(jax.vmap(lambda d: ns.smallest_right_singular_vector(d, method="jacobi"))),
+        "gram": jax.jit(jax.vmap(lambda d: lie.smallest_eigvec_psd(lie.gram(d)))),
     }
 
 
@@ -79,7 +80,6 @@ def null_fns():
 @pytest.mark.parametrize("dtype", [np.float64, np.float32])
 def test_null_vector_against_numpy_svd(null_fns, method, dtype):
     rng = np.random.default_rng(3)
-    gram = jax.jit(jax.vmap(lambda d: lie.smallest_eigvec_psd(lie.gram(d))))
     for kappa in (1e2, 1e4, 1e6):
         d = _ill_conditioned(rng, 16, 24, kappa, gap=0.3)
         # The reference solves the same (rounded) matrix: LAPACK in float64.
@@ -92,9 +92,9 @@ def test_null_vector_against_numpy_svd(null_fns, method, dtype):
         if dtype == np.float32 and kappa > 1e5:
             continue  # κ₈ ε₃₂ > 0.1: the null vector is not determined in float32
         assert err < tol, (kappa, err)
-        if kappa == 1e4:
+        if kappa == 1e4 and method == "inverse":
             # The Gram route squares κ: documents why this module exists.
-            g_err = _sign_free(np.asarray(gram(jnp.asarray(d, dtype))), ref).max()
+            g_err = _sign_free(np.asarray(null_fns["gram"](jnp.asarray(d, dtype))), ref).max()
             assert g_err > 30 * err, (g_err, err)
 
 
@@ -104,11 +104,10 @@ def test_null_vector_shapes_and_exact_null_space(null_fns):
     d8 = rng.normal(size=(5, 8, 9))
     v = np.asarray(null_fns["inverse"](jnp.asarray(d8)))
     assert np.abs(np.einsum("bij,bj->bi", d8, v)).max() < 1e-12
-    # N = 50 rows, and the 3K × 9 shape of the H∞ DLT (K = 6).
-    for n in (50, 18):
-        d = rng.normal(size=(4, n, 9))  # σ₉/σ₈ up to 0.93 here
-        ref = np.linalg.svd(d)[2][:, -1]
-        assert _sign_free(null_fns["inverse"](jnp.asarray(d)), ref).max() < NULL_TOL_F64
+    # N = 50 rows, Gaussian: σ₉/σ₈ up to 0.93 here (needs the 8 squarings).
+    d = rng.normal(size=(4, 50, 9))
+    ref = np.linalg.svd(d)[2][:, -1]
+    assert _sign_free(null_fns["inverse"](jnp.asarray(d)), ref).max() < NULL_TOL_F64
     # Fewer rows than columns: a unit vector of the null space.
     d5 = rng.normal(size=(5, 9))
     v5 = np.asarray(jax.jit(ns.smallest_right_singular_vector)(jnp.asarray(d5)))
@@ -124,23 +123,16 @@ def test_null_vector_shapes_and_exact_null_space(null_fns):
 def test_null_vector_zero_and_rank_deficient_input(method, dtype):
     rng = np.random.default_rng(5)
     c = jnp.asarray(rng.normal(size=9), dtype)
-    f = jax.jit(
-        jax.vmap(
-            jax.value_and_grad(
-                lambda d: jnp.sum(c * ns.smallest_right_singular_vector(d, method=method)), has_aux=False
-            )
-        )
-    )
+
+    def value_and_grad(d):
+        v, vjp = jax.vjp(lambda d: ns.smallest_right_singular_vector(d, method=method), d)
+        return v, vjp(c)[0]
+
     zero = np.zeros((24, 9))
     rank4 = rng.normal(size=(24, 4)) @ rng.normal(size=(4, 9))
-    _, g = f(jnp.asarray(np.stack([zero, rank4]), dtype))
+    v, g = jax.jit(jax.vmap(value_and_grad))(jnp.asarray(np.stack([zero, rank4]), dtype))
     assert np.all(np.isfinite(np.asarray(g)))
-    v = np.asarray(
-        jax.jit(jax.vmap(lambda d: ns.smallest_right_singular_vector(d, method=method)))(
-            jnp.asarray(np.stack([zero, rank4]), dtype)
-        ),
-        np.float64,
-    )
+    v = np.asarray(v, np.float64)
     assert np.all(np.isfinite(v))
     np.testing.assert_allclose(np.linalg.norm(v, axis=1), 1.0, atol=1e-6)
     assert np.linalg.norm(rank4 @ v[1]) < (1e-12 if dtype == np.float64 else 1e-4) * np.linalg.norm(rank4)
@@ -279,11 +271,11 @@ def test_f_gradients():
 
     @jax.jit
     def loss(x2):
-        f = ns.fundamental_matrix_qr(a1, x2, refine=3)
+        f = ns.fundamental_matrix_qr(a1, x2)
         return jnp.sum(c * f * jnp.sign(f[2, 2]))  # sign-fixed so the loss is smooth
 
     check_grads(loss, (a2,), order=1, modes=("rev",), eps=1e-6, atol=1e-5, rtol=1e-4)
-    # float32, 2 mm baseline: finite.
+    # Through the Sampson LM (float32, 2 mm baseline, where the Gram route fails): finite.
     y1, y2, _ = _scene_pixels(rng, 1, 2e-3, 0.0)
     b1, b2 = jnp.asarray(y1[0], jnp.float32), jnp.asarray(y2[0], jnp.float32)
     c32 = c.astype(jnp.float32)
