@@ -9,13 +9,21 @@ baselines and in float32 (issue 12). Here the null vector comes from D itself:
 1. a Householder QR of D, ``D = Q R`` (unrolled over the k columns; N static), which is
    backward stable and leaves the k × k triangle R with D's singular values and right singular
    vectors;
-2. a one-sided (Hestenes) Jacobi SVD of R: plane rotations ``R ← R G``, ``V ← V G`` that
-   orthogonalise the columns of R pairwise, in a round-robin (parallel) ordering, for a fixed
-   number of sweeps. At the end ``R V = U Σ``: the column norms are the singular values and V's
-   columns the right singular vectors. RᵀR is never formed: each rotation reads the three
-   numbers ``α = ‖r_p‖², β = ‖r_q‖², γ = r_p·r_q`` of the current columns only, and one-sided
-   Jacobi is backward stable on R (Demmel & Veselić 1992), so the null vector's error is
-   ``O(ε κ₈)``, like LAPACK's SVD.
+2. the smallest right singular vector of R, by one of
+   * (default, ``method="inverse"``) inverse iteration through R's own inverse: ``X = R⁻¹`` by
+     back substitution (pivots below ``ε‖R‖`` replaced by ``±ε‖R‖``), ``B = X Xᵀ``, repeated
+     squaring ``B ← B²/tr B²``. DᵀD is never formed; each column of X has its rounding error
+     amplified along the wanted vector only (the classical inverse-iteration argument), so the
+     error is ``O(ε κ₈)``; convergence ``(σ₉/σ₈)^(2^(k+1))`` for k squarings;
+   * (``method="jacobi"``) a one-sided (Hestenes) Jacobi SVD of R: plane rotations
+     ``R ← R G``, ``V ← V G`` that orthogonalise the columns of R pairwise, in a round-robin
+     (parallel) ordering, for a fixed number of sweeps; at the end ``R V = U Σ``. Each rotation
+     reads ``α = ‖r_p‖², β = ‖r_q‖², γ = r_p·r_q`` of the current columns only, and one-sided
+     Jacobi is backward stable (Demmel & Veselić 1992): error ``O(ε κ₈)``, no gap needed, about
+     2× the inverse route's time.
+
+   Measured against LAPACK in docs/f_conditioning.md (both reach its accuracy; the Gram route
+   is ``κ₈`` times worse).
 
 Everything is plain unrolled ``jnp`` arithmetic on a single example (no LAPACK / cuSOLVER call,
 no ``jnp.linalg``): batch with ``jax.vmap``. Products are written as multiply-and-sum so that a
@@ -314,7 +322,10 @@ def _inverse_iteration_r(r: jax.Array, squarings: int) -> jax.Array:
 
 
 def singular_values(d: jax.Array, sweeps: int = JACOBI_SWEEPS) -> jax.Array:
-    """(k,) singular values of an (N, k) D in descending order (QR + one-sided Jacobi)."""
+    """(k,) singular values of an (N, k) D in descending order (QR + one-sided Jacobi).
+
+    Not rescaled: in float32 keep ‖D‖ within about 1e±18 (the Jacobi rotation squares column
+    norms)."""
     return jacobi_svd(householder_r(d), sweeps)[0]
 
 
