@@ -249,8 +249,9 @@ def smallest_right_singular_vector(
     * ``method="jacobi"``: the one-sided Jacobi SVD of R (:func:`jacobi_svd`, ``sweeps`` sweeps).
 
     Neither forms DᵀD: both have the error ``O(ε σ₁/σ_{k−1})`` of LAPACK's SVD, not the
-    ``O(ε (σ₁/σ_{k−1})²)`` of a Gram eigenvector (docs/f_conditioning.md); "inverse" costs about
-    the Gram route's time, "jacobi" about 5× that on a CPU.
+    ``O(ε (σ₁/σ_{k−1})²)`` of a Gram eigenvector (docs/f_conditioning.md); on the 2-core CPU
+    (float32, batch 4096) "inverse" took 2.0× the Gram route's time for the null vector alone
+    (1.2× for the whole eight-point F), "jacobi" 3.8×.
 
     Differentiable (reverse mode through reflectors, back substitution and squarings/rotations);
     the derivative of a singular vector is finite where ``σ_k`` is simple, as it must be.
