@@ -7,12 +7,15 @@ the default camera (f = 500 px, 640 × 480) looking at the 24 corners of ``paper
 Tolerances (named below; observed values in brackets, on the 2-core CPU machine):
 
 * null vector vs LAPACK (numpy) on 24 × 9 matrices with random singular vectors and
-  κ₈ = σ₁/σ₈ ∈ {1e2, 1e4, 1e6}: float64 ``NULL_TOL_F64 = 1e-10`` [≤ 3.3e-11 at κ₈ = 1e6];
-  float32 ``NULL_TOL_F32_PER_KAPPA · κ₈`` with 20 ε₃₂ per unit of κ₈ [observed ≤ 3 ε₃₂ κ₈]: the
+  κ₈ = σ₁/σ₈ ∈ {1e2, 1e4, 1e6}: float64 ``NULL_TOL_F64 = 1e-10`` [≤ 2.2e-11 at κ₈ = 1e6];
+  float32 ``NULL_TOL_F32_PER_KAPPA · κ₈``, 20 ε₃₂ per unit of κ₈ [observed ≤ 0.17 ε₃₂ κ₈]: the
   error of any backward-stable method is ``O(ε κ₈)``; the Gram route is ``O(ε κ₈²)``.
-* F, float32, baselines 1–5 mm: ``F_TOL_F32 = 5e-3`` on the sign-free distance of unit F's [max
-  ≈ 1e-3; the current Gram route: median ≈ 0.05, max ≈ 1].
-* F, float64, noise-free, 1–100 mm: ``EXACT_TOL_F64 = 1e-9`` [≈ 1e-14].
+* F, float32, baselines 1–5 mm, noise-free: ``F_TOL_F32 = 5e-3`` on the sign-free distance of
+  unit F's [QR: max 1.3e-3, median 2.5e-5; the current Gram route: median 0.069, max 1.3].
+* F, float64, noise-free, 1–100 mm: ``EXACT_TOL_F64 = 1e-9``.
+
+The file takes about 3 CPU-minutes (mostly XLA compiles of ~25 programs; measured with the
+2-core machine shared, load 6–9).
 """
 
 from __future__ import annotations
