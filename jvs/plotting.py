@@ -1,30 +1,78 @@
-"""Figures of sweeps (the only module importing matplotlib; PNG files). It keeps the
-importer's backend: the ``jvs`` command picks Agg itself.
+"""Figures (the only module importing matplotlib; PNG files). It keeps the importer's backend:
+the ``jvs`` command picks Agg itself, and nothing here calls ``matplotlib.use``.
 
+* :func:`run_figures`: one trial of ``jvs run`` / ``jvs plot`` (features, errors, twist, Lyapunov
+  function, tool path).
 * :func:`heatmaps`: convergence rate, median steps of converged trials and median final errors
-  of all trials (log colour scale) over a 2-D
-  grid of calibration parameters (:func:`jvs.summary.grid_summary`), one row per estimator, with the
-  contour ``median λmin(sym(R̃Ã)) = 0`` of Theorem 1 overlaid (dashed white/black).
-* :func:`margin_scatter`: Theorem 1 margin against outcome, one panel per estimator.
+  of all trials (log colour scale) over a 2-D grid of calibration parameters
+  (:func:`jvs.summary.grid_summary`), one row per estimator, with the contour
+  ``median λmin(sym(R̃Ã)) = 0`` of Theorem 1 overlaid (dashed); :func:`heatmap_figure` returns the
+  figure instead of writing it.
+* :func:`margin_scatter`: Theorem 1 margin against outcome, one panel per estimator
+  (:func:`margin_figure` returns the figure).
+* :func:`reproduce_figures`: ``jvs reproduce``, per trial set the final errors beside the paper's.
+* :func:`worst_case_figures`: ``jvs worst-case``, objective against Adam iteration per start.
+* :func:`image_frames`: rendered frames of an image-mode run.
 """
 
 from __future__ import annotations
 
 import os
+from collections.abc import Sequence
 
 import matplotlib.pyplot as plt
 import numpy as np
+from matplotlib.colors import LogNorm
+from matplotlib.lines import Line2D
+from matplotlib.patches import Patch, Rectangle
+from matplotlib.ticker import LogFormatterSciNotation
 
 from jvs import outcomes
 
+_DPI = 110
 _PANELS = (
-    ("convergence_rate", "convergence rate", "viridis", (0.0, 1.0)),
-    ("median_steps", "median steps to converge", "magma", None),
-    ("median_rot_err_all_deg", "median final rot. err, all trials (deg)", "cividis", None),
-    ("median_trans_err_all_mm", "median final trans. err, all trials (mm)", "cividis", None),
+    ("convergence_rate", "convergence rate", "fraction converged", "viridis", (0.0, 1.0)),
+    ("median_steps", "median steps to converge", "steps (converged trials)", "magma", None),
+    ("median_rot_err_all_deg", "median final rotation error", "rotation error (°, all trials)", "cividis", None),
+    (
+        "median_trans_err_all_mm",
+        "median final translation error",
+        "translation error (mm, all trials)",
+        "cividis",
+        None,
+    ),
 )
 #: one colour per outcome code (``len(_COLORS) == len(outcomes.Outcome)``, tested)
 _COLORS = ("tab:green", "tab:orange", "tab:red", "tab:purple", "black", "tab:brown", "tab:pink", "tab:gray")
+
+#: readable axis labels (with units) of the parameters of :data:`jvs.sampling.PARAMS` and its
+#: grid aliases; :func:`param_label` falls back to the raw name.
+PARAM_LABELS = {
+    "focal_scale": "focal scale Â/A",
+    "focal_scale_x": "focal scale Â₁₁/A₁₁ (x)",
+    "focal_scale_y": "focal scale Â₂₂/A₂₂ (y)",
+    "skew_px": "skew error (px)",
+    "pp_offset_px": "principal point offset (px)",
+    "pp_dir_deg": "principal point offset direction (°)",
+    "r_tilde_deg": "R̃ angle (°)",
+    "t_tilde_mm": "‖T̃‖ (mm)",
+    "start_rot_deg": "start rotation (°)",
+    "start_trans_mm": "start translation (mm)",
+    "noise_px": "pixel noise σ (px)",
+}
+_MARGIN = "λmin(sym(R̃Ã))"
+
+
+def param_label(name: str) -> str:
+    """The axis label of a sweep parameter (:data:`PARAM_LABELS`), else ``name`` itself."""
+    return PARAM_LABELS.get(name, name)
+
+
+def _save(fig, path: str) -> str:
+    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+    fig.savefig(path, dpi=_DPI)
+    plt.close(fig)
+    return path
 
 
 def _edges(v: np.ndarray) -> np.ndarray:
@@ -36,84 +84,118 @@ def _edges(v: np.ndarray) -> np.ndarray:
     return np.concatenate([[2 * v[0] - mid[0]], mid, [2 * v[-1] - mid[-1]]])
 
 
+# --------------------------------------------------------------------------- sweeps (jvs sweep)
+
+
+def heatmap_figure(summaries, xlabel: str, ylabel: str, title: str = ""):
+    """The figure of :func:`heatmaps` (not closed, not saved); same arguments but ``path``."""
+    if "convergence_rate" in summaries:
+        summaries = {"": summaries}
+    rows = list(summaries.items())
+    xl, yl = param_label(xlabel), param_label(ylabel)
+    fig, axes = plt.subplots(
+        len(rows),
+        len(_PANELS),
+        figsize=(4.3 * len(_PANELS), 3.4 * len(rows) + 1.0),
+        squeeze=False,
+        layout="constrained",
+    )
+    contour_drawn = False
+    for r, (label, s) in enumerate(rows):
+        xe, ye = _edges(s["x"]), _edges(s["y"])
+        for c, (key, name, unit, cmap, lim) in enumerate(_PANELS):
+            ax = axes[r, c]
+            ax.set_facecolor("white")
+            val = np.asarray(s[key], np.float64)
+            kw = dict(vmin=lim[0], vmax=lim[1]) if lim else {}
+            if key.endswith("_deg") or key.endswith("_mm"):
+                finite = val[np.isfinite(val) & (val > 0)]
+                if finite.size:
+                    lo = max(finite.min(), 1e-4)
+                    kw = dict(norm=LogNorm(vmin=lo, vmax=max(finite.max(), 10.0 * lo)))
+            mesh = ax.pcolormesh(xe, ye, np.ma.masked_invalid(val), cmap=cmap, shading="flat", **kw)
+            cb = fig.colorbar(mesh, ax=ax, label=unit)
+            if isinstance(kw.get("norm"), LogNorm):
+                cb.ax.yaxis.set_major_formatter(_PlainLogFormatter())
+            m = np.asarray(s["median_margin"], np.float64)
+            if m.shape[0] > 1 and m.shape[1] > 1 and np.nanmin(m) < 0 < np.nanmax(m):
+                ax.contour(s["x"], s["y"], m, levels=[0.0], colors="w", linewidths=2.4)
+                ax.contour(s["x"], s["y"], m, levels=[0.0], colors="k", linewidths=1.1, linestyles="--")
+                contour_drawn = True
+            ax.set_xlabel(xl)
+            ax.set_ylabel(yl)
+            ax.set_title(f"{label}: {name}" if label else name, fontsize=10)
+    fig.suptitle(title or f"Sweep over {xl} × {yl}")
+    handles = [
+        Line2D([], [], color="k", ls="--", lw=1.1),
+        Patch(facecolor="white", edgecolor="0.5"),
+    ]
+    texts = [
+        f"dashed: median {_MARGIN} = 0, Theorem 1's boundary (its condition sym(R̃Ã) > 0 holds where the margin is > 0)"
+        + ("" if contour_drawn else "; not crossed inside this grid"),
+        "white cell: no trial in the cell (or, for median steps, no converged trial)",
+    ]
+    fig.legend(handles, texts, loc="outside lower center", ncols=1, fontsize=9, frameon=False)
+    return fig
+
+
 def heatmaps(summaries, xlabel: str, ylabel: str, path: str, title: str = "") -> str:
     """Write a PNG of per-cell statistics over a 2-D grid.
 
     Args:
       summaries: one :func:`jvs.summary.grid_summary` dict, or ``{label: summary}`` (one row each,
         e.g. one per estimator, all on the same grid).
-      xlabel, ylabel: axis labels (the grid's x and y parameters).
+      xlabel, ylabel: the grid's x and y parameter names (:data:`jvs.sampling.PARAMS` or an alias:
+        drawn as :data:`PARAM_LABELS` says) or any label.
       path: output PNG file.
-      title: figure title.
+      title: figure title (default: "Sweep over <x label> × <y label>").
 
     Returns:
       ``path``.
     """
-    if "convergence_rate" in summaries:
-        summaries = {"": summaries}
-    rows = list(summaries.items())
-    fig, axes = plt.subplots(
-        len(rows), len(_PANELS), figsize=(4.2 * len(_PANELS), 3.4 * len(rows)), squeeze=False, constrained_layout=True
-    )
-    for r, (label, s) in enumerate(rows):
-        xe, ye = _edges(s["x"]), _edges(s["y"])
-        for c, (key, name, cmap, lim) in enumerate(_PANELS):
-            ax = axes[r, c]
-            val = np.asarray(s[key], np.float64)
-            kw = dict(vmin=lim[0], vmax=lim[1]) if lim else {}
-            if key.endswith("_deg") or key.endswith("_mm"):
-                finite = val[np.isfinite(val) & (val > 0)]
-                if finite.size:
-                    from matplotlib.colors import LogNorm
+    return _save(heatmap_figure(summaries, xlabel, ylabel, title), path)
 
-                    kw = dict(norm=LogNorm(vmin=max(finite.min(), 1e-4), vmax=max(finite.max(), 1e-3)))
-            mesh = ax.pcolormesh(xe, ye, np.ma.masked_invalid(val), cmap=cmap, shading="flat", **kw)
-            fig.colorbar(mesh, ax=ax)
-            m = np.asarray(s["median_margin"], np.float64)
-            if m.shape[0] > 1 and m.shape[1] > 1 and np.nanmin(m) < 0 < np.nanmax(m):
-                ax.contour(s["x"], s["y"], m, levels=[0.0], colors="w", linewidths=2.0)
-                ax.contour(s["x"], s["y"], m, levels=[0.0], colors="k", linewidths=1.0, linestyles="--")
-            ax.set_xlabel(xlabel)
-            ax.set_ylabel(ylabel)
-            ax.set_title(f"{label}: {name}" if label else name, fontsize=9)
+
+def margin_figure(metrics_by_label: dict, title: str = "", seed: int = 0):
+    """The figure of :func:`margin_scatter` (not closed, not saved); y-ticks: the outcomes that occur."""
+    rng = np.random.default_rng(seed)
+    items = list(metrics_by_label.items())
+    fig, axes = plt.subplots(1, len(items), figsize=(5.2 * len(items), 3.6), squeeze=False, layout="constrained")
+    for ax, (label, m) in zip(axes[0], items):
+        out = np.asarray(m["outcome"]).astype(np.int64).ravel()
+        margin = np.asarray(m["margin"], np.float64).ravel()
+        present = [int(c) for c in np.unique(out)]
+        for row, code in enumerate(present):
+            sel = out == code
+            y = row + rng.uniform(-0.3, 0.3, int(sel.sum()))
+            ax.scatter(
+                margin[sel], y, s=4, alpha=0.5, color=_COLORS[code], label=f"{outcomes.NAMES[code]} ({sel.sum()})"
+            )
+        ax.axvline(0.0, color="k", ls="--", lw=1)
+        ax.set_yticks(range(len(present)), [outcomes.NAMES[c] for c in present])
+        ax.set_ylim(-0.6, max(len(present), 1) - 0.4)
+        ax.set_xlabel(f"Theorem 1 margin {_MARGIN}")
+        ax.set_title(f"{label} (dashed: margin 0)" if label else "dashed: margin 0", fontsize=10)
+        if present:
+            ax.legend(fontsize=7, loc="best", title="outcome (trials)", title_fontsize=7)
     if title:
-        fig.suptitle(title + "   (dashed: median λmin(sym R̃Ã) = 0)")
-    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+        fig.suptitle(title)
+    return fig
 
 
 def margin_scatter(metrics_by_label: dict, path: str, title: str = "", seed: int = 0) -> str:
     """Write a PNG: Theorem 1 margin (x) against outcome (y, jittered), one panel per label.
 
     Args:
-      metrics_by_label: ``{label: metrics}`` of :func:`jvs.sweep.sweep`.
+      metrics_by_label: ``{label: metrics}`` of :func:`jvs.sweep.sweep` (``outcome``, ``margin``).
       path: output PNG file.
+      title: figure title.
+      seed: of the vertical jitter.
+
+    Returns:
+      ``path``.
     """
-    rng = np.random.default_rng(seed)
-    items = list(metrics_by_label.items())
-    fig, axes = plt.subplots(1, len(items), figsize=(5.0 * len(items), 3.6), squeeze=False, constrained_layout=True)
-    for ax, (label, m) in zip(axes[0], items):
-        out = np.asarray(m["outcome"])
-        margin = np.asarray(m["margin"])
-        for code, name in enumerate(outcomes.NAMES):
-            sel = out == code
-            if not sel.any():
-                continue
-            y = code + rng.uniform(-0.3, 0.3, sel.sum())
-            ax.scatter(margin[sel], y, s=3, alpha=0.4, color=_COLORS[code], label=f"{name} ({sel.sum()})")
-        ax.axvline(0.0, color="k", ls="--", lw=1)
-        ax.set_yticks(range(len(outcomes.NAMES)), outcomes.NAMES)
-        ax.set_xlabel("Theorem 1 margin λmin(sym R̃Ã)")
-        ax.set_title(label)
-        ax.legend(fontsize=7, loc="best")
-    if title:
-        fig.suptitle(title)
-    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(margin_figure(metrics_by_label, title, seed), path)
 
 
 # --------------------------------------------------------------------------- one run (jvs run / jvs plot)
@@ -126,94 +208,315 @@ def _rotation_angle_deg(r_a: np.ndarray, r_b: np.ndarray) -> np.ndarray:
     return np.rad2deg(np.arccos(c))
 
 
-def run_figures(traj: dict, dt: float, out_dir: str, log_scale: bool = True) -> list[str]:
+def _log_floor(*arrays) -> float:
+    """A floor one decade below the smallest positive finite value (for zeros on a log axis)."""
+    vals = np.concatenate([np.asarray(a, np.float64).ravel() for a in arrays])
+    pos = vals[np.isfinite(vals) & (vals > 0)]
+    if not pos.size:
+        return 1e-3
+    return float(10.0 ** (np.floor(np.log10(pos.min())) - 1))
+
+
+def _plot_floored(ax, t, y, floor, label, unit, **kw):
+    """Plot ``y``; on a log axis, values ≤ 0 are drawn at ``floor`` and the label says so."""
+    y = np.asarray(y, np.float64)
+    if floor is not None and np.any(y <= 0):
+        label = f"{label} (0 drawn at {floor:g} {unit})"
+        y = np.where(y <= 0, floor, y)
+    ax.plot(t, y, label=label, **kw)
+
+
+class _PlainLogFormatter(LogFormatterSciNotation):
+    """Log-axis tick labels as plain numbers ("60", "0.01"), on the ticks matplotlib labels."""
+
+    def __call__(self, x, pos=None):
+        return f"{x:g}" if super().__call__(x, pos) else ""
+
+
+def _log_y(ax):
+    ax.set_yscale("log")
+    ax.yaxis.set_major_formatter(_PlainLogFormatter())
+    ax.yaxis.set_minor_formatter(_PlainLogFormatter(labelOnlyBase=False, minor_thresholds=(2, 0.5)))
+
+
+def _message_figure(path: str, title: str, message: str) -> str:
+    fig, ax = plt.subplots(figsize=(6.4, 3.2))
+    ax.set_axis_off()
+    ax.set_title(title)
+    ax.text(0.5, 0.5, message, ha="center", va="center", fontsize=12, transform=ax.transAxes, wrap=True)
+    return _save(fig, path)
+
+
+def _features(traj, n, image_size, path):
+    w, h = image_size
+    goal = np.asarray(traj["goal_corners"], np.float64)
+    fig, ax = plt.subplots(figsize=(8.0, 4.6))
+    ax.add_patch(Rectangle((0, 0), w, h, fill=False, ec="0.4", lw=1.2, ls="-", label=f"image border ({w}×{h} px)"))
+    pts = [goal, np.array([[0.0, 0.0], [w, h]])]
+    if n:
+        corners = np.asarray(traj["corners"], np.float64)[:n]
+        for i in range(corners.shape[1]):
+            ax.plot(corners[:, i, 0], corners[:, i, 1], "-", lw=0.8, color="tab:blue")
+        ax.plot(corners[0, :, 0], corners[0, :, 1], "o", mfc="none", color="tab:blue", label="start")
+        ax.plot(corners[-1, :, 0], corners[-1, :, 1], ".", color="tab:blue", label="last step")
+        pts.append(corners.reshape(-1, 2))
+    ax.plot(goal[:, 0], goal[:, 1], "x", color="tab:red", ms=8, label="goal")
+    allp = np.concatenate(pts)
+    allp = allp[np.all(np.isfinite(allp), axis=1)]
+    lo, hi = allp.min(axis=0), allp.max(axis=0)
+    pad = 0.04 * (hi - lo).max()
+    ax.set_xlim(lo[0] - pad, hi[0] + pad)
+    ax.set_ylim(hi[1] + pad, lo[1] - pad)  # image v down
+    ax.set_aspect("equal")
+    ax.set(xlabel="u (px)", ylabel="v (px)")
+    ax.set_title("Feature trajectories in the image" + ("" if n else ": no step ran (goal only)"))
+    ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def run_figures(
+    traj: dict,
+    dt: float,
+    out_dir: str,
+    log_scale: bool = True,
+    *,
+    stop_d_px: float | None = None,
+    image_size: tuple[int, int] = (640, 480),
+) -> list[str]:
     """The figures of one trial, as ViSP and Machine Vision Toolbox users expect them.
 
     Args:
-      traj: the per-step arrays of :func:`jvs.loop.run_trial` with ``keep_trajectory`` (numpy).
+      traj: the per-step arrays of :func:`jvs.loop.run_trial` with ``keep_trajectory`` (numpy):
+        ``active``, ``corners``, ``goal_corners``, ``tool_rot``, ``tool_trans``, ``goal_tool_rot``,
+        ``goal_tool_trans``, ``theta_est`` (rad), ``d``, ``twist``, ``lyapunov``.
       dt: control period (s).
       out_dir: folder for the PNGs.
-      log_scale: log y-axis for errors, d(T) and the Lyapunov function.
+      log_scale: log y-axis for errors, d(T) and the Lyapunov function; zeros (e.g. θ̂ = 0) are
+        drawn one decade below the smallest positive value of the panel, and the legend says so.
+      stop_d_px: the stop threshold on d(T) (px), drawn dashed; None: not drawn.
+      image_size: ``(width, height)`` of the image (px), drawn as the border in features.png.
 
     Returns:
-      Paths written: ``features.png`` (image trajectories, start ○ and goal ×), ``errors.png``
-      (tool rotation/translation error, d(T), estimated θ), ``velocities.png`` (commanded twist),
-      ``lyapunov.png`` (eq 12) and ``path3d.png`` (the tool's path).
+      Paths written: ``features.png`` (image trajectories, start ○ and goal ×, image border),
+      ``errors.png`` (tool rotation error and θ̂ (°), translation error (mm), d(T) (px)),
+      ``velocities.png`` (commanded twist), ``lyapunov.png`` (eq 12) and ``path3d.png`` (the tool's
+      path, equal axis scales). A trial with no active step writes all five, each saying so.
     """
     os.makedirs(out_dir, exist_ok=True)
     active = np.asarray(traj["active"], bool)
-    n = max(int(active.sum()), 1)
+    n = int(active.sum())
     t = np.arange(n) * dt
-    sel = lambda k: np.asarray(traj[k])[:n]  # noqa: E731
-    paths = []
+    sel = lambda k: np.asarray(traj[k], np.float64)[:n]  # noqa: E731
+    paths = [_features(traj, n, image_size, os.path.join(out_dir, "features.png"))]
+    if n == 0:
+        msg = "no step ran: the trial ended at step 0\n(e.g. unreachable start or features not visible)"
+        for name, title in (
+            ("errors.png", "Errors"),
+            ("velocities.png", "Commanded tool twist"),
+            ("lyapunov.png", "Lyapunov function (eq 12)"),
+            ("path3d.png", "Tool path"),
+        ):
+            paths.append(_message_figure(os.path.join(out_dir, name), title, msg))
+        return paths
 
-    def save(fig, name):
-        path = os.path.join(out_dir, name)
-        fig.tight_layout()
-        fig.savefig(path, dpi=110)
-        plt.close(fig)
-        paths.append(path)
-
-    corners = sel("corners")
-    goal = np.asarray(traj["goal_corners"])
-    fig, ax = plt.subplots(figsize=(6.4, 4.8))
-    for i in range(corners.shape[1]):
-        ax.plot(corners[:, i, 0], corners[:, i, 1], "-", lw=0.8, color="tab:blue")
-    ax.plot(corners[0, :, 0], corners[0, :, 1], "o", mfc="none", color="tab:blue", label="start")
-    ax.plot(goal[:, 0], goal[:, 1], "x", color="tab:red", label="goal")
-    ax.set(xlabel="u (px)", ylabel="v (px)", title="Feature trajectories")
-    ax.invert_yaxis()
-    ax.set_aspect("equal")
-    ax.legend()
-    save(fig, "features.png")
-
-    rot_err = _rotation_angle_deg(sel("tool_rot"), np.asarray(traj["goal_tool_rot"]))
-    trans_err = 1e3 * np.linalg.norm(sel("tool_trans") - np.asarray(traj["goal_tool_trans"]), axis=1)
-    fig, axes = plt.subplots(2, 1, figsize=(6.4, 6.0), sharex=True)
-    axes[0].plot(t, rot_err, label="tool rotation error (°)")
-    axes[0].plot(t, np.rad2deg(sel("theta_est")), "--", label="estimated θ (°)")
-    axes[0].plot(t, trans_err, label="tool translation error (mm)")
-    axes[1].plot(t, sel("d"), color="tab:purple", label="d(T) (px)")
+    rot_err = _rotation_angle_deg(sel("tool_rot"), np.asarray(traj["goal_tool_rot"], np.float64))
+    theta = np.rad2deg(sel("theta_est"))
+    trans_err = 1e3 * np.linalg.norm(sel("tool_trans") - np.asarray(traj["goal_tool_trans"], np.float64), axis=1)
+    d = sel("d")
+    fig, axes = plt.subplots(3, 1, figsize=(6.6, 7.6), sharex=True)
+    fl = (lambda *a: _log_floor(*a)) if log_scale else (lambda *a: None)
+    f0 = fl(rot_err, theta)
+    _plot_floored(axes[0], t, rot_err, f0, "tool rotation error", "°", color="tab:blue")
+    _plot_floored(axes[0], t, theta, f0, "estimated θ̂", "°", color="tab:orange", ls="--")
+    axes[0].set_ylabel("rotation (°)")
+    _plot_floored(axes[1], t, trans_err, fl(trans_err), "tool translation error", "mm", color="tab:green")
+    axes[1].set_ylabel("translation (mm)")
+    dd = d if stop_d_px is None else np.append(d, stop_d_px)
+    _plot_floored(axes[2], t, d, fl(dd), "d(T)", "px", color="tab:purple")
+    if stop_d_px is not None:
+        axes[2].axhline(stop_d_px, color="k", ls="--", lw=1.0, label=f"stop threshold {stop_d_px:g} px")
+    axes[2].set_ylabel("d(T) (px)")
     for ax in axes:
         if log_scale:
-            ax.set_yscale("log")
-        ax.legend()
-        ax.grid(alpha=0.3)
-    axes[1].set_xlabel("time (s)")
-    axes[0].set_title("Errors")
-    save(fig, "errors.png")
+            _log_y(ax)
+        ax.legend(fontsize=8, loc="upper right")
+        ax.grid(alpha=0.3, which="both" if not log_scale else "major")
+    axes[2].set_xlabel("time (s)")
+    axes[0].set_title("Errors at the tool and image error d(T)")
+    fig.tight_layout()
+    paths.append(_save(fig, os.path.join(out_dir, "errors.png")))
 
     twist = sel("twist")
     fig, axes = plt.subplots(2, 1, figsize=(6.4, 5.0), sharex=True)
     for j, name in enumerate("xyz"):
         axes[0].plot(t, twist[:, j], label=f"ω{name}")
         axes[1].plot(t, twist[:, 3 + j], label=f"v{name}")
-    axes[0].set(ylabel="rad/s", title="Commanded tool twist (eqs 9–10)")
-    axes[1].set(ylabel="m/s", xlabel="time (s)")
+    axes[0].set(ylabel="angular velocity (rad/s)", title="Commanded tool twist (eqs 9–10)")
+    axes[1].set(ylabel="linear velocity (m/s)", xlabel="time (s)")
     for ax in axes:
-        ax.legend(ncol=3)
+        ax.legend(ncol=3, fontsize=8)
         ax.grid(alpha=0.3)
-    save(fig, "velocities.png")
+    fig.tight_layout()
+    paths.append(_save(fig, os.path.join(out_dir, "velocities.png")))
 
+    lyap = sel("lyapunov")
     fig, ax = plt.subplots(figsize=(6.4, 3.6))
-    ax.plot(t, sel("lyapunov"))
+    _plot_floored(ax, t, lyap, fl(lyap), "L(R, T)", "", color="tab:blue")
     if log_scale:
-        ax.set_yscale("log")
-    ax.set(xlabel="time (s)", ylabel="L(R, T)", title="Lyapunov function (eq 12)")
+        _log_y(ax)
+    ax.set(xlabel="time (s)", ylabel="L(R, T) (eq 12)", title="Lyapunov function (eq 12)")
     ax.grid(alpha=0.3)
-    save(fig, "lyapunov.png")
+    fig.tight_layout()
+    paths.append(_save(fig, os.path.join(out_dir, "lyapunov.png")))
 
     p = 1e3 * sel("tool_trans")
-    g = 1e3 * np.asarray(traj["goal_tool_trans"])
-    fig = plt.figure(figsize=(5.5, 5.0))
+    g = 1e3 * np.asarray(traj["goal_tool_trans"], np.float64)
+    fig = plt.figure(figsize=(6.0, 5.6))
     ax = fig.add_subplot(projection="3d")
-    ax.plot(p[:, 0], p[:, 1], p[:, 2])
-    ax.scatter(*p[0], marker="o", label="start")
-    ax.scatter(*g, marker="x", color="tab:red", label="goal")
-    ax.set(xlabel="x (mm)", ylabel="y (mm)", zlabel="z (mm)", title="Tool path (world frame)")
-    ax.legend()
-    save(fig, "path3d.png")
+    ax.plot(p[:, 0], p[:, 1], p[:, 2], label="tool path")
+    ax.scatter(*p[0], marker="o", color="tab:blue", label="start")
+    ax.scatter(*g, marker="x", color="tab:red", s=40, label="goal")
+    allp = np.concatenate([p, g[None]])
+    allp = allp[np.all(np.isfinite(allp), axis=1)]
+    centre = 0.5 * (allp.min(axis=0) + allp.max(axis=0))
+    half = max(0.55 * float((allp.max(axis=0) - allp.min(axis=0)).max()), 1.0)
+    ax.set_xlim(centre[0] - half, centre[0] + half)
+    ax.set_ylim(centre[1] - half, centre[1] + half)
+    ax.set_zlim(centre[2] - half, centre[2] + half)
+    ax.set_box_aspect((1, 1, 1))
+    ax.set(xlabel="x (mm)", ylabel="y (mm)", zlabel="z (mm)")
+    ax.set_title("Tool path (world frame, equal axis scales)")
+    ax.legend(fontsize=8, loc="upper left")
+    fig.subplots_adjust(left=0.02, right=0.9, bottom=0.04, top=0.93)
+    paths.append(_save(fig, os.path.join(out_dir, "path3d.png")))
     return paths
+
+
+# --------------------------------------------------------------------------- jvs reproduce
+
+
+def _error_hist(ax, vals, ok, paper_mean, paper_median, unit, what):
+    vals = np.asarray(vals, np.float64).ravel()
+    finite = np.isfinite(vals)
+    v = vals[finite]
+    refs = [paper_mean, paper_median]
+    if v.size:
+        refs += [float(v.mean()), float(np.median(v))]
+    pos = np.concatenate([v[v > 0], np.asarray([r for r in refs if r > 0])])
+    log = pos.size > 0 and pos.max() / pos.min() > 50.0
+    if log:
+        bins = np.geomspace(pos.min() * 0.9, pos.max() * 1.1, 31)
+        v_plot = np.maximum(v, pos.min() * 0.9)
+        ax.set_xscale("log")
+    else:
+        hi = max(pos.max() if pos.size else 1.0, 1e-9)
+        bins = np.linspace(0.0, 1.05 * hi, 31)
+        v_plot = v
+    if ok is None:
+        ax.hist(v_plot, bins=bins, color="tab:blue", alpha=0.75, label=f"jvs trials (n={v.size})")
+    else:
+        okf = np.asarray(ok, bool).ravel()[finite]
+        ax.hist(
+            [v_plot[okf], v_plot[~okf]],
+            bins=bins,
+            stacked=True,
+            color=["tab:blue", "tab:orange"],
+            alpha=0.75,
+            label=[f"jvs, converged ({okf.sum()})", f"jvs, not converged ({(~okf).sum()})"],
+        )
+    ax.axvline(paper_mean, color="tab:red", lw=1.6, label=f"paper mean {paper_mean:g} {unit}")
+    ax.axvline(paper_median, color="tab:red", lw=1.6, ls="--", label=f"paper median {paper_median:g} {unit}")
+    if v.size:
+        ax.axvline(v.mean(), color="k", lw=1.2, label=f"jvs mean {v.mean():.3g} {unit}")
+        ax.axvline(np.median(v), color="k", lw=1.2, ls="--", label=f"jvs median {np.median(v):.3g} {unit}")
+    ax.set_xlabel(f"final {what} error at the tool ({unit})" + (", log scale" if log else ""))
+    ax.set_ylabel("trials")
+    ax.set_ylim(0.0, 1.9 * ax.get_ylim()[1])  # headroom: the legend stays above the bars
+    handles, labels = ax.get_legend_handles_labels()
+    if log and (v <= 0).any():
+        handles.append(Patch(visible=False))
+        labels.append(f"{(v <= 0).sum()} trial(s) with 0 error in the first bin")
+    if (~finite).any():
+        handles.append(Patch(visible=False))
+        labels.append(f"{(~finite).sum()} non-finite trial(s) not shown")
+    ax.legend(handles, labels, fontsize=7, loc="upper right")
+
+
+def reproduce_figures(rows: Sequence, out_dir: str) -> list[str]:
+    """Per trial set of ``jvs reproduce``: histograms of the final errors beside the paper's numbers.
+
+    Args:
+      rows: one ``(trial_set, arrays)`` per set, in :data:`jvs.paper.SETS` order: ``trial_set`` a
+        :class:`jvs.paper.TrialSet` (its ``name``, ``paper_mean`` and ``paper_median`` (°, mm) are
+        drawn), ``arrays`` a mapping of per-trial numpy arrays of one run of the set (e.g. the
+        large run, as saved in ``set{i}.npz``): ``rot_err_deg`` (n,) and ``trans_err_mm`` (n,)
+        required, ``outcome`` (n,) optional (then converged and other trials are stacked in two
+        colours). ``arrays`` None: the set is skipped (no file).
+      out_dir: folder for the PNGs.
+
+    Returns:
+      Paths written: ``set{i}_errors.png`` for the i-th row (from 1), two panels each (rotation °,
+      translation mm), with the paper's mean (solid) and median (dashed) in red and ours in black.
+    """
+    paths = []
+    for i, (ts, arrays) in enumerate(rows, start=1):
+        if arrays is None:
+            continue
+        ok = None
+        if "outcome" in arrays:
+            ok = np.asarray(arrays["outcome"]) == outcomes.CONVERGED
+        fig, axes = plt.subplots(1, 2, figsize=(11.0, 3.9), layout="constrained")
+        _error_hist(axes[0], arrays["rot_err_deg"], ok, ts.paper_mean[0], ts.paper_median[0], "°", "rotation")
+        _error_hist(axes[1], arrays["trans_err_mm"], ok, ts.paper_mean[1], ts.paper_median[1], "mm", "translation")
+        n = np.asarray(arrays["rot_err_deg"]).size
+        fig.suptitle(f"Set {ts.name}: final errors of {n} simulated trials vs the paper's {ts.n_trials}")
+        paths.append(_save(fig, os.path.join(out_dir, f"set{i}_errors.png")))
+    return paths
+
+
+# --------------------------------------------------------------------------- jvs worst-case
+
+
+def worst_case_figures(history, out_dir: str) -> list[str]:
+    """``jvs worst-case``: the objective against Adam iteration, one line per start.
+
+    Args:
+      history: (iterations, starts) objective (final tool error, ° + mm) of each start's iterate
+        before each Adam step (:attr:`jvs.worst_case.SearchResult.history`; row 0 = the random
+        start); non-finite values leave gaps.
+      out_dir: folder for the PNG.
+
+    Returns:
+      ``[out_dir/objective.png]``.
+    """
+    h = np.asarray(history, np.float64)
+    if h.ndim == 1:
+        h = h[:, None]
+    iters, starts = h.shape
+    it = np.arange(iters)
+    best_final = np.where(np.isfinite(h), h, -np.inf).max(axis=0)
+    worst = int(np.argmax(best_final)) if starts else 0
+    fig, ax = plt.subplots(figsize=(7.0, 4.2), layout="constrained")
+    cmap = plt.get_cmap("tab10" if starts <= 10 else "viridis")
+    for s in range(starts):
+        color = cmap(s % 10) if starts <= 10 else cmap(s / max(starts - 1, 1))
+        lw, z = (2.4, 3) if s == worst else (1.0, 2)
+        label = f"start {s}" + (" (worst found)" if s == worst else "") if starts <= 10 or s == worst else None
+        ax.plot(it, h[:, s], "-", marker="." if iters <= 60 else None, ms=3, lw=lw, color=color, zorder=z, label=label)
+    ax.set_xlabel("Adam iteration (0: the random start)")
+    ax.set_ylabel("objective: final tool error (° + mm)")
+    ax.set_title(f"Worst-case search: {starts} starts × {iters} iterations")
+    ax.grid(alpha=0.3)
+    if starts:
+        ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
+    nonfinite = int((~np.isfinite(h)).sum())
+    if nonfinite:
+        ax.text(0.01, 0.01, f"{nonfinite} non-finite values not drawn", transform=ax.transAxes, fontsize=8)
+    return [_save(fig, os.path.join(out_dir, "objective.png"))]
+
+
+# --------------------------------------------------------------------------- image mode
 
 
 def image_frames(frames: list[tuple[np.ndarray, np.ndarray, str]], path: str) -> str:
@@ -239,6 +542,6 @@ def image_frames(frames: list[tuple[np.ndarray, np.ndarray, str]], path: str) ->
         ax.set_ylabel("v (px)")
     axes[0][0].legend(loc="lower left", fontsize=8)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    fig.savefig(path, dpi=_DPI)
     plt.close(fig)
     return path
