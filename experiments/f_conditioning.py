@@ -5,10 +5,10 @@ translation of a fixed length (the baseline) in a random direction; the 24 corne
 ``jvs.targets.paper_target`` seen by the default f = 500 px camera from 0.5 m; pixel noise σ on
 both images (the same noisy pixels for every method). Methods:
 
-* ``gram``: ``jvs.epipolar.fundamental_matrix`` (null vector of DᵀD by inverse iteration);
-* ``qr``: ``jvs.nullspace.fundamental_matrix_qr`` (QR of D, inverse iteration through R);
+* ``gram``: the previous jvs eight-point (null vector of DᵀD by inverse iteration);
+* ``qr``: ``jvs.fundamental.fundamental_matrix`` (QR of D, inverse iteration through R);
 * ``qr_jacobi``: the same with the one-sided Jacobi SVD of R;
-* ``qr+sampson``: ``fundamental_matrix_qr(refine=SAMPSON_ITERATIONS)``;
+* ``qr+sampson``: ``fundamental.fundamental_matrix(refine=SAMPSON_ITERATIONS)``;
 * ``svd``: numpy's SVD eight-point (LAPACK gesdd, in the same dtype), Hartley-normalised;
 * ``cv_8pt``, ``cv_lmeds``: ``cv2.findFundamentalMat`` with FM_8POINT / FM_LMEDS (float64 input;
   OpenCV's own precision, listed under both dtypes).
@@ -40,7 +40,7 @@ import jax.numpy as jnp
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from jvs import epipolar as ep
+from jvs import fundamental as fm
 from jvs import lie, loop
 from jvs import nullspace as ns
 
@@ -151,24 +151,29 @@ def sampson_rms(f, x1, x2):
 
 def jax_methods(dtype):
     return {
-        "gram": jax.jit(jax.vmap(ep.fundamental_matrix)),
-        "qr": jax.jit(jax.vmap(ns.fundamental_matrix_qr)),
+        "gram": jax.jit(jax.vmap(lambda a, b: fm._frobenius_unit(_eight_point_with(a, b, _gram_null)))),
+        "qr": jax.jit(jax.vmap(fm.fundamental_matrix)),
         "qr_jacobi": jax.jit(
             jax.vmap(
-                lambda a, b: ns._frobenius_unit(
+                lambda a, b: fm._frobenius_unit(
                     _eight_point_with(a, b, lambda d: ns.smallest_right_singular_vector(d, method="jacobi"))
                 )
             )
         ),
-        "qr+sampson": jax.jit(jax.vmap(lambda a, b: ns.fundamental_matrix_qr(a, b, refine=ns.SAMPSON_ITERATIONS))),
+        "qr+sampson": jax.jit(jax.vmap(lambda a, b: fm.fundamental_matrix(a, b, refine=fm.SAMPSON_ITERATIONS))),
     }
 
 
+def _gram_null(d):
+    """The previous jvs's null vector: of the Gram DᵀD (3×3 and 9×9 alike)."""
+    return lie.smallest_eigvec_psd(lie.gram(d))
+
+
 def _eight_point_with(x_target, x_current, null_vector):
-    """The eight-point pipeline of ``fundamental_matrix_qr`` with another null-vector function."""
+    """The eight-point pipeline of ``fundamental.fundamental_matrix`` with another null-vector function."""
     w = jnp.ones(x_target.shape[0], x_target.dtype)
-    t1, t2 = ns._hartley(x_target, w), ns._hartley(x_current, w)
-    m1, m2 = ns._homogeneous(x_target) @ t1.T, ns._homogeneous(x_current) @ t2.T
+    t1, t2 = fm._hartley(x_target, w), fm._hartley(x_current, w)
+    m1, m2 = fm._homogeneous(x_target) @ t1.T, fm._homogeneous(x_current) @ t2.T
     design = (m1[:, :, None] * m2[:, None, :]).reshape(-1, 9)
     f_hat = null_vector(design).reshape(3, 3)
     v = null_vector(f_hat)
@@ -221,8 +226,8 @@ def timing(batch: int, repeats: int) -> None:
     w = jnp.ones(x1.shape[1], jnp.float32)
 
     def design(u, v):
-        t1, t2 = ns._hartley(u, w), ns._hartley(v, w)
-        m1, m2 = ns._homogeneous(u) @ t1.T, ns._homogeneous(v) @ t2.T
+        t1, t2 = fm._hartley(u, w), fm._hartley(v, w)
+        m1, m2 = fm._homogeneous(u) @ t1.T, fm._homogeneous(v) @ t2.T
         return (m1[:, :, None] * m2[:, None, :]).reshape(-1, 9)
 
     d = jax.jit(jax.vmap(design))(x1, x2)
@@ -239,10 +244,13 @@ def timing(batch: int, repeats: int) -> None:
             jax.jit(jax.vmap(lambda d: ns.smallest_right_singular_vector(d, method="jacobi"))),
             (d,),
         ),
-        "F, epipolar.fundamental_matrix": (jax.jit(jax.vmap(ep.fundamental_matrix)), (x1, x2)),
-        "F, nullspace.fundamental_matrix_qr": (jax.jit(jax.vmap(ns.fundamental_matrix_qr)), (x1, x2)),
-        "F, fundamental_matrix_qr(refine=6)": (
-            jax.jit(jax.vmap(lambda u, v: ns.fundamental_matrix_qr(u, v, refine=ns.SAMPSON_ITERATIONS))),
+        "F, Gram eight-point (previous jvs)": (
+            jax.jit(jax.vmap(lambda u, v: fm._frobenius_unit(_eight_point_with(u, v, _gram_null)))),
+            (x1, x2),
+        ),
+        "F, fundamental.fundamental_matrix": (jax.jit(jax.vmap(fm.fundamental_matrix)), (x1, x2)),
+        "F, fundamental.fundamental_matrix(refine=6)": (
+            jax.jit(jax.vmap(lambda u, v: fm.fundamental_matrix(u, v, refine=fm.SAMPSON_ITERATIONS))),
             (x1, x2),
         ),
     }
@@ -294,10 +302,10 @@ def sweeps_check(seed: int) -> None:
 def lm_iterations(seed: int) -> None:
     """Mean Sampson cost after k LM iterations over the eight-point's (SAMPSON_ITERATIONS)."""
     p1, a = scene_points()
-    cost = jax.jit(jax.vmap(lambda f, u, v: jnp.sum(ns.sampson_errors(f, u, v) ** 2)))
-    f8 = jax.jit(jax.vmap(ns.fundamental_matrix_qr))
+    cost = jax.jit(jax.vmap(lambda f, u, v: jnp.sum(fm.sampson_errors(f, u, v) ** 2)))
+    f8 = jax.jit(jax.vmap(fm.fundamental_matrix))
     fns = {
-        k: jax.jit(jax.vmap(lambda f, u, v, k=k: ns.refine_fundamental_sampson(f, u, v, iterations=k)))
+        k: jax.jit(jax.vmap(lambda f, u, v, k=k: fm.refine_fundamental_sampson(f, u, v, iterations=k)))
         for k in (1, 2, 3, 4, 6, 10)
     }
     for sigma in (0.1, 0.5, 1.0):

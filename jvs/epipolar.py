@@ -7,7 +7,8 @@ exception is :func:`estimate_oracle`, an analysis tool that is handed the truth 
 Frames (``docs/conventions.md``): frame 1 is the camera at the goal (target image), frame 2 the
 camera now (current image); ``P1 = R P2 + T``.
 
-* ``F``: ``x_targetᵀ F x_current = 0`` (eq 5), ``F ∝ A⁻ᵀ J(T) R A⁻¹``.
+* ``F``: ``x_targetᵀ F x_current = 0`` (eq 5), ``F ∝ A⁻ᵀ J(T) R A⁻¹``
+  (:func:`jvs.fundamental.fundamental_matrix`).
 * ``h_inf``: ``H∞ ∝ A R A⁻¹``, maps current-image (vanishing) points to the target image (eq 6,
   7), scaled to det 1.
 * ``M = a_est⁻¹ H∞ a_est = Ã R Ã⁻¹`` (eq 8): θ from its trace, axis ``Ãμ/‖Ãμ‖`` from its
@@ -35,6 +36,7 @@ import jax.numpy as jnp
 
 from jvs import camera as cam
 from jvs import lie
+from jvs.fundamental import fundamental_matrix  # the eight-point F, on the design matrix itself
 
 # --------------------------------------------------------------------------- small linear algebra
 
@@ -56,9 +58,9 @@ def _smallest_eigvec(sym: jax.Array) -> jax.Array:
     3×3 (vanishing points): power iteration on the adjugate, whose eigenvalues are λ₂λ₃ ≥ λ₁λ₃ ≥
     λ₁λ₂ on the same eigenvectors, started from its largest column (exact when M has rank 2);
     closed form, about 10× faster than a batched ``eigh`` on a CPU.
-    9×9 (eight-point F, H∞ DLT): inverse iteration by repeated squaring
-    (:func:`jvs.lie.smallest_eigvec_psd`): 3× faster than a batched ``eigh`` on a CPU and as
-    accurate or more; on the GPU a batched 9×9 ``eigh`` took 93 % of the pipeline (BENCHMARKS.md).
+    9×9 (H∞ DLT): inverse iteration by repeated squaring (:func:`jvs.lie.smallest_eigvec_psd`):
+    3× faster than a batched ``eigh`` on a CPU. (The eight-point F takes its null vector from
+    the design matrix itself, :mod:`jvs.fundamental`: the Gram squares its condition number.)
     """
     if sym.shape[0] == 3:
         adj = _cofactor(sym)  # symmetric: cofactor = adjugate
@@ -81,18 +83,6 @@ def _det1(h: jax.Array) -> jax.Array:
     return h / jnp.cbrt(safe)
 
 
-def _hartley(pixels: jax.Array, weights: jax.Array) -> jax.Array:
-    """Hartley's normalising similarity: centroid to 0, mean distance √2. (3, 3)."""
-    w = weights / jnp.sum(weights)
-    centroid = jnp.sum(w[:, None] * pixels, axis=0)
-    mean_dist = jnp.sum(w * lie.safe_norm(pixels - centroid))
-    s = jnp.sqrt(2.0) / jnp.maximum(mean_dist, 1e-12)
-    return jnp.array(
-        [[s, 0.0, -s * centroid[0]], [0.0, s, -s * centroid[1]], [0.0, 0.0, 1.0]],
-        dtype=pixels.dtype,
-    )
-
-
 def _check_pairs(a, b, width: int, minimum: int, names: str, kind: str, what: str) -> None:
     """Static shape check of two corresponding point sets (raises ``ValueError``; jit-safe)."""
     if a.ndim != 2 or a.shape[1] != width or a.shape != b.shape:
@@ -109,38 +99,6 @@ def _dehomogenize(h: jax.Array) -> jax.Array:
 
 
 # --------------------------------------------------------------------------- fundamental matrix
-
-
-def fundamental_matrix(x_target: jax.Array, x_current: jax.Array, weights: jax.Array | None = None) -> jax.Array:
-    """Normalised eight-point algorithm with rank-2 enforcement (Hartley 1997).
-
-    Args:
-      x_target: (N, 2) pixels in the target (goal) image, N ≥ 8.
-      x_current: (N, 2) the same features in the current image.
-      weights: optional (N,) non-negative weights (0 drops a point, e.g. an invalid one).
-
-    Returns:
-      (3, 3) ``F`` with ``x_targetᵀ F x_current = 0`` (eq 5), rank 2, unit Frobenius norm.
-    """
-    _check_pairs(
-        x_target, x_current, 2, 8, "x_target and x_current", "(N, 2) pixel arrays", "the eight-point algorithm"
-    )
-    if weights is None:
-        weights = jnp.ones(x_target.shape[0], x_target.dtype)
-    t1 = _hartley(x_target, weights)
-    t2 = _hartley(x_current, weights)
-    m1 = cam.homogeneous(x_target) @ t1.T
-    m2 = cam.homogeneous(x_current) @ t2.T
-    # x1ᵀ F x2 = Σ_ij x1_i F_ij x2_j: one row outer(x1, x2).ravel() per correspondence.
-    design = (m1[:, :, None] * m2[:, None, :]).reshape(-1, 9) * weights[:, None]
-    f_vec = _smallest_eigvec(lie.gram(design))
-    f_hat = f_vec.reshape(3, 3)
-    # Rank 2: the nearest rank-2 matrix (Frobenius) is F (I − v vᵀ), v the right singular vector
-    # of the smallest singular value = the smallest eigenvector of FᵀF (no SVD needed).
-    v = _smallest_eigvec(f_hat.T @ f_hat)
-    f_hat = f_hat - jnp.outer(f_hat @ v, v)
-    f = t1.T @ f_hat @ t2
-    return f / jnp.linalg.norm(f)
 
 
 def epipoles(f: jax.Array) -> tuple[jax.Array, jax.Array]:
@@ -177,6 +135,32 @@ def fit_line(points: jax.Array) -> jax.Array:
     n2 = jnp.stack([lam - syy, sxy])
     normal = lie.normalize(jnp.where(jnp.sum(n1 * n1) >= jnp.sum(n2 * n2), n1, n2))
     return jnp.concatenate([normal, -jnp.dot(normal, c)[None]])
+
+
+def edge_noise_px(samples: jax.Array) -> jax.Array:
+    """Pixel noise σ estimated from how far the edge samples scatter about their fitted lines.
+
+    For S samples of a straight edge with isotropic noise σ per coordinate, the total-least-squares
+    line leaves a mean squared perpendicular residual λ (the scatter's smallest eigenvalue) with
+    ``E[λ] = σ² (S − 2) / S`` (two parameters per line); pooled over E edges,
+    ``σ̂² = mean_e λ_e · S / (S − 2)``.
+
+    Args:
+      samples: (E, S, 2) pixel samples along each edge, S ≥ 3.
+
+    Returns:
+      () σ̂ in pixels (0 for noise-free samples).
+    """
+    s = samples.shape[1]
+    if s < 3:
+        raise ValueError(f"edge_noise_px needs at least 3 samples per edge, got {s}")
+    d = samples - jnp.mean(samples, axis=1, keepdims=True)
+    sxx, syy, sxy = jnp.mean(d[..., 0] ** 2, 1), jnp.mean(d[..., 1] ** 2, 1), jnp.mean(d[..., 0] * d[..., 1], 1)
+    lam = 0.5 * (sxx + syy) - jnp.sqrt(0.25 * (sxx - syy) ** 2 + sxy**2)
+    var = jnp.maximum(lam, 0.0) * s / (s - 2)
+    mean_var = jnp.mean(var)
+    positive = mean_var > 0  # double where: value and gradient 0 (not NaN) for noise-free samples
+    return jnp.where(positive, jnp.sqrt(jnp.where(positive, mean_var, 1.0)), 0.0)
 
 
 def vanishing_point(lines: jax.Array) -> jax.Array:
@@ -409,6 +393,8 @@ class Context:
       goal_rays: (N, 3) normalised rays ``a_est⁻¹ (u, v, 1)`` of the goal image's corners.
       goal_vps: (K, 3) unit vanishing points of the goal image (pixel coordinates), or None for a
         target without line structure.
+      noise_px: () pixel noise σ̂ estimated from the goal image's edge samples
+        (:func:`edge_noise_px`; 0 when there are fewer than 3 samples per edge).
       lines_by_direction: static (K, L) edge indices of each line direction (the target's).
       truth: the true relative pose, set per step by the loop only for an estimator that
         declares ``reads_truth``; None otherwise.
@@ -419,6 +405,7 @@ class Context:
     goal: cam.Measurement
     goal_rays: jax.Array
     goal_vps: jax.Array | None
+    noise_px: jax.Array
     lines_by_direction: tuple = dataclasses.field(metadata=dict(static=True))
     truth: Truth | None = None
 
@@ -442,6 +429,7 @@ def make_context(a_est: jax.Array, goal: cam.Measurement, lines_by_direction=())
         goal=goal,
         goal_rays=cam.homogeneous(goal.corners) @ a_inv.T,
         goal_vps=vps,
+        noise_px=(edge_noise_px(goal.edge_samples) if goal.edge_samples.shape[1] >= 3 else jnp.zeros((), a_est.dtype)),
         lines_by_direction=lines,
     )
 

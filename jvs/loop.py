@@ -85,6 +85,10 @@ class LoopConfig:
       stop_d_px: stop when d(T) drops below this (the paper's rule) ...
       stop_theta_deg: ... and the estimated θ below this (180 gives the paper's rule alone;
         d(T) is blind to rotation, so a pure-rotation start would stop at once).
+      stop_noise_factor: k of the noise-aware stop rule: the d(T) threshold is
+        ``max(stop_d_px, k · 2√N · σ̂)``, with σ̂ the pixel noise estimated from the goal image's
+        line fits (:func:`jvs.epipolar.edge_noise_px`) and ``2√N σ̂`` d(T)'s noise floor for N
+        corners noisy in both images. 0 (default) is the paper's fixed threshold.
       gamma: weight of ‖T‖² in the Lyapunov function (1/m²), for the metrics.
       keep_trajectory: also return per-step arrays.
       oracle_noise: perturbation (rad) of the oracle estimator.
@@ -100,6 +104,7 @@ class LoopConfig:
     samples_per_edge: int = 8
     stop_d_px: float = 1.0
     stop_theta_deg: float = 0.5
+    stop_noise_factor: float = 0.0
     gamma: float = 1.0
     keep_trajectory: bool = False
     oracle_noise: float = 0.0
@@ -118,6 +123,7 @@ class LoopConfig:
             ),
             ("stop_d_px", self.stop_d_px >= 0, "≥ 0"),
             ("stop_theta_deg", 0 <= self.stop_theta_deg <= 180, "in [0, 180]"),
+            ("stop_noise_factor", self.stop_noise_factor >= 0, "≥ 0"),
             ("gamma", self.gamma >= 0, "≥ 0"),
             ("oracle_noise", self.oracle_noise >= 0, "≥ 0"),
         )
@@ -204,6 +210,7 @@ class Prepared:
       ctx: the estimator's and law's :class:`jvs.epipolar.Context` (``a_est``, goal image).
       key_run: PRNG key of the per-step noise.
       stop_theta: () the θ threshold of the stop rule (rad).
+      stop_d: () the d(T) threshold of the stop rule (px), noise-aware with ``stop_noise_factor``.
     """
 
     mount: lie.Pose
@@ -212,6 +219,7 @@ class Prepared:
     ctx: epipolar.Context
     key_run: jax.Array
     stop_theta: jax.Array
+    stop_d: jax.Array
 
 
 def observe(
@@ -255,13 +263,19 @@ def prepare(scene: Scene, trial: Trial, cfg: LoopConfig) -> Prepared:
         detect(scene, scene.goal_camera),
         cfg.samples_per_edge,
     )
+    ctx = epipolar.make_context(trial.calibration.a_est, goal_meas, scene.target.lines_by_direction)
+    n_corners = scene.target.corners.shape[0]
+    stop_d = jnp.asarray(cfg.stop_d_px, dtype)
+    if cfg.stop_noise_factor > 0:  # d(T)'s noise floor: 2N coordinates, noisy in both images
+        stop_d = jnp.maximum(stop_d, cfg.stop_noise_factor * 2.0 * np.sqrt(n_corners) * ctx.noise_px)
     return Prepared(
         mount=cam.mount_pose(trial.calibration),
         goal_tool=goal_tool_pose(scene, trial.calibration),
         samples=samples,
-        ctx=epipolar.make_context(trial.calibration.a_est, goal_meas, scene.target.lines_by_direction),
+        ctx=ctx,
         key_run=key_run,
         stop_theta=jnp.deg2rad(jnp.asarray(cfg.stop_theta_deg, dtype)),
+        stop_d=stop_d,
     )
 
 
@@ -297,7 +311,7 @@ def step(plant: Plant, scene: Scene, trial: Trial, cfg: LoopConfig, prep: Prepar
     twist_ok = jnp.all(jnp.isfinite(twist))
     twist = jnp.where(twist_ok, twist, jnp.zeros_like(twist))
 
-    converged = (est.d < cfg.stop_d_px) & (est.theta <= prep.stop_theta)
+    converged = (est.d < prep.stop_d) & (est.theta <= prep.stop_theta)
     code = jnp.where(
         ~meas.valid,
         Outcome.FEATURE_LOST,

@@ -448,3 +448,17 @@ def test_oracle_estimator_exact(scene64, a_est):
     assert _angle_between(est.t_target, tr["t_target"]).max() < 1e-10
     assert _angle_between(est.t_current, tr["t_current"]).max() < 1e-10
     np.testing.assert_allclose(est.h_inf, tr["h"], atol=1e-10 * np.abs(tr["h"]).max())
+
+
+@pytest.mark.parametrize("sigma", [0.0, 0.1, 0.5, 1.0])
+def test_edge_noise_estimate_recovers_sigma(scene64, sigma):
+    """σ̂ from the goal image's line-fit residuals (the noise-aware stop rule's input)."""
+    samples = scene64.target.edge_samples(32)
+    meas = cam.observe(
+        scene64.camera, scene64.goal_camera, scene64.target.corners, samples, jax.random.PRNGKey(3), jnp.asarray(sigma)
+    )
+    est = float(ep.edge_noise_px(meas.edge_samples))
+    if sigma == 0:
+        assert est < 1e-6
+    else:
+        assert abs(est - sigma) < 0.08 * sigma, (est, sigma)  # 36 edges x 30 dof: ~2 % standard error

@@ -28,7 +28,7 @@ import pytest
 from jax.test_util import check_grads
 from scipy.spatial.transform import Rotation
 
-from jvs import epipolar as ep
+from jvs import fundamental as fm
 from jvs import lie, targets
 from jvs import nullspace as ns
 
@@ -175,7 +175,7 @@ def _scene_pixels(rng, n, baseline_m, sigma, max_angle=np.deg2rad(3.0)):
     return x1, x2, f_true
 
 
-_sampson_cost_jit = jax.jit(jax.vmap(lambda f, a, b: jnp.sum(ns.sampson_errors(f, a, b) ** 2)))
+_sampson_cost_jit = jax.jit(jax.vmap(lambda f, a, b: jnp.sum(fm.sampson_errors(f, a, b) ** 2)))
 
 
 def _sampson_cost(f, x1, x2):
@@ -185,10 +185,22 @@ def _sampson_cost(f, x1, x2):
 @pytest.fixture(scope="module")
 def f_fns():
     return {
-        "qr": jax.jit(jax.vmap(ns.fundamental_matrix_qr)),
-        "qr_refined": jax.jit(jax.vmap(lambda a, b: ns.fundamental_matrix_qr(a, b, refine=ns.SAMPSON_ITERATIONS))),
-        "gram": jax.jit(jax.vmap(ep.fundamental_matrix)),
+        "qr": jax.jit(jax.vmap(fm.fundamental_matrix)),
+        "qr_refined": jax.jit(jax.vmap(lambda a, b: fm.fundamental_matrix(a, b, refine=fm.SAMPSON_ITERATIONS))),
+        "gram": jax.jit(jax.vmap(_f_gram)),
     }
+
+
+def _f_gram(x_target, x_current):
+    """The eight-point F of the previous jvs: null vectors of the Gram DᵀD (the failure fixed)."""
+    w = jnp.ones(x_target.shape[0], x_target.dtype)
+    t1, t2 = fm._hartley(x_target, w), fm._hartley(x_current, w)
+    m1, m2 = fm._homogeneous(x_target) @ t1.T, fm._homogeneous(x_current) @ t2.T
+    design = (m1[:, :, None] * m2[:, None, :]).reshape(-1, 9)
+    f_hat = lie.smallest_eigvec_psd(lie.gram(design)).reshape(3, 3)
+    v = lie.smallest_eigvec_psd(f_hat.T @ f_hat)
+    f = t1.T @ (f_hat - jnp.outer(f_hat @ v, v)) @ t2
+    return f / jnp.linalg.norm(f)
 
 
 def test_f_small_baseline_float32_fixes_gram(f_fns):
@@ -232,7 +244,7 @@ def test_f_weights_drop_points():
     bad[:3] += 40.0
     w = np.ones(24)
     w[:3] = 0.0
-    fm = jax.jit(lambda a, b, w: ns.fundamental_matrix_qr(a, b, w, refine=3))
+    fm = jax.jit(lambda a, b, w: fm.fundamental_matrix(a, b, w, refine=3))
     f_w = fm(jnp.asarray(x1), jnp.asarray(bad), jnp.asarray(w))
     f_ref = fm(jnp.asarray(x1[3:]), jnp.asarray(x2[3:]), jnp.ones(21))
     assert _sign_free(f_w[None], f_ref[None]).max() < 1e-8
@@ -251,7 +263,7 @@ def test_sampson_refinement_against_opencv(f_fns):
     a1, a2 = jnp.asarray(x1), jnp.asarray(x2)
     f8 = np.asarray(f_fns["qr"](a1, a2))
     f_lm = np.asarray(f_fns["qr_refined"](a1, a2))
-    f_lm2 = np.asarray(jax.jit(jax.vmap(ns.refine_fundamental_sampson))(jnp.asarray(f8), a1, a2))
+    f_lm2 = np.asarray(jax.jit(jax.vmap(fm.refine_fundamental_sampson))(jnp.asarray(f8), a1, a2))
     # cv2: points2ᵀ F points1 = 0 for findFundamentalMat(points1, points2): pass (current, target).
     cv8 = np.stack([cv2.findFundamentalMat(v, u, cv2.FM_8POINT)[0] for u, v in zip(x1, x2, strict=True)])
     cvl = np.stack([cv2.findFundamentalMat(v, u, cv2.FM_LMEDS, 0.99)[0][:3] for u, v in zip(x1, x2, strict=True)])
@@ -274,7 +286,7 @@ def test_f_gradients():
 
     @jax.jit
     def loss(x2):
-        f = ns.fundamental_matrix_qr(a1, x2)
+        f = fm.fundamental_matrix(a1, x2)
         return jnp.sum(c * f * jnp.sign(f[2, 2]))  # sign-fixed so the loss is smooth
 
     check_grads(loss, (a2,), order=1, modes=("rev",), eps=1e-6, atol=1e-5, rtol=1e-4)
@@ -282,5 +294,5 @@ def test_f_gradients():
     y1, y2, _ = _scene_pixels(rng, 1, 2e-3, 0.0)
     b1, b2 = jnp.asarray(y1[0], jnp.float32), jnp.asarray(y2[0], jnp.float32)
     c32 = c.astype(jnp.float32)
-    g = jax.jit(jax.grad(lambda x: jnp.sum(c32 * ns.fundamental_matrix_qr(b1, x, refine=3))))(b2)
+    g = jax.jit(jax.grad(lambda x: jnp.sum(c32 * fm.fundamental_matrix(b1, x, refine=3))))(b2)
     assert g.dtype == jnp.float32 and np.all(np.isfinite(np.asarray(g)))

@@ -1,6 +1,6 @@
-"""Behaviour pinned across refactors: a fixed 64-trial batch gives the outcomes and final errors
-recorded before the architecture change (tests/data/pinned_64.npz, made by
-experiments/make_pinned_batch.py on the pre-refactor commit; float64)."""
+"""Behaviour pinned across refactors: a fixed 64-trial batch gives the recorded outcomes and final
+errors (tests/data/pinned_64.npz; float64; its history and how to regenerate it for an intended
+change: experiments/make_pinned_batch.py)."""
 
 import os
 
@@ -14,7 +14,8 @@ from jvs import control, lie, loop
 from jvs.plants.arm import make_kinematic_arm
 from jvs.plants.kinematic import KinematicPlant
 
-PINNED = np.load(os.path.join(os.path.dirname(__file__), "data", "pinned_64.npz"))
+PATH = os.path.join(os.path.dirname(__file__), "data", "pinned_64.npz")
+PINNED = np.load(PATH)
 #: final errors may differ in the last bits (other fusion of the same arithmetic), not more
 RTOL, ATOL = 1e-6, 1e-6
 
@@ -35,14 +36,17 @@ def _trials(scene) -> loop.Trial:
     )
 
 
+def run_pinned(scene, plant_name: str, estimator: str) -> loop.Result:
+    """The pinned batch's results with today's code (float64 scene)."""
+    plant = KinematicPlant() if plant_name == "kinematic" else make_kinematic_arm(scene.goal_camera, dtype=jnp.float64)
+    cfg = loop.LoopConfig(estimator=estimator, max_steps=120, oracle_noise=0.01)
+    return jax.jit(loop.run_batch)(plant, scene, _trials(scene), cfg)
+
+
 @pytest.mark.parametrize("plant_name", ["kinematic", "arm"])
 @pytest.mark.parametrize("estimator", ["vanishing", "essential", "oracle"])
 def test_pinned_batch(scene64, plant_name, estimator):
-    plant = (
-        KinematicPlant() if plant_name == "kinematic" else make_kinematic_arm(scene64.goal_camera, dtype=jnp.float64)
-    )
-    cfg = loop.LoopConfig(estimator=estimator, max_steps=120, oracle_noise=0.01)
-    r = jax.jit(loop.run_batch)(plant, scene64, _trials(scene64), cfg)
+    r = run_pinned(scene64, plant_name, estimator)
     prefix = f"{plant_name}/{estimator}"
     np.testing.assert_array_equal(np.asarray(r.outcome), PINNED[f"{prefix}/outcome"])
     np.testing.assert_array_equal(np.asarray(r.steps), PINNED[f"{prefix}/steps"])
