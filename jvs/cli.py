@@ -201,7 +201,13 @@ def _cmd_run(args) -> int:
     _say("run", f"compiling and running one trial of {lcfg.max_steps} steps ({cfg.plant.kind} plant)…")
     result = jax.jit(loop.run_trial)(setup.plant, setup.scene, trial, lcfg)
     traj = {k: np.asarray(v) for k, v in result.trajectory.items()}
-    np.savez(os.path.join(out, "trajectory.npz"), dt=lcfg.dt, **traj)
+    np.savez(
+        os.path.join(out, "trajectory.npz"),
+        dt=lcfg.dt,
+        stop_d_px=lcfg.stop_d_px,
+        image_size=np.array([setup.scene.camera.width, setup.scene.camera.height]),
+        **traj,
+    )
     summary = dict(
         outcome=outcomes.NAMES[int(result.outcome)],
         steps=int(result.steps),
@@ -210,7 +216,12 @@ def _cmd_run(args) -> int:
         d_final_px=float(result.d_final),
         lyap_rate_max=float(result.lyap_rate_max),
     )
-    figures = plotting.run_figures(traj, lcfg.dt, out) if cfg.output.figures else []
+    cam_ = setup.scene.camera
+    figures = (
+        plotting.run_figures(traj, lcfg.dt, out, stop_d_px=lcfg.stop_d_px, image_size=(cam_.width, cam_.height))
+        if cfg.output.figures
+        else []
+    )
     if cfg.output.figures and setup.scene.imaging is not None:
         figures.append(_image_frames(setup, trial, traj, int(result.steps), os.path.join(out, "frames.png")))
     report = (
@@ -317,7 +328,7 @@ def _cmd_sweep(args) -> int:
 def _cmd_reproduce(args) -> int:
     import jax
 
-    from jvs import loop, paper
+    from jvs import loop, paper, plotting
 
     # The paper's section 3 settings first; the user's config and overrides go on top.
     data = dict(loop=dict(max_steps=args.max_steps), plant=dict(kind=args.plant), output=dict(dir=args.out))
@@ -331,7 +342,7 @@ def _cmd_reproduce(args) -> int:
     setup = cfgmod.build(cfg)
     plant, scene, gains, lcfg = setup.plant, setup.scene, setup.gains, setup.loop
     run = jax.jit(lambda tr: loop.run_batch(plant, scene, tr, lcfg))
-    rows, summary = [], {}
+    rows, summary, per_trial = [], {}, []
     for i, ts in enumerate(paper.SETS):
         _say(
             "reproduce",
@@ -343,28 +354,30 @@ def _cmd_reproduce(args) -> int:
         trials = paper.trials_for(ts, ts.n_trials, 100 * cfg.trial.seed + 2 * i, gains, cfg.trial.noise_px)
         cfgmod.check_reachable(setup, trials)
         small = paper.summarize(run(trials))
-        large = None
+        large, arrays = None, None
         if args.trials > 0:
             trials = paper.trials_for(ts, args.trials, 100 * cfg.trial.seed + 2 * i + 1, gains, cfg.trial.noise_px)
             cfgmod.check_reachable(setup, trials)
             res = run(trials)
             large = paper.summarize(res)
-            np.savez(
-                os.path.join(out, f"set{i + 1}.npz"),
-                **{
-                    k: np.asarray(getattr(res, k))
-                    for k in ("outcome", "steps", "rot_err_deg", "trans_err_mm", "d_final")
-                },
-            )
+            arrays = {
+                k: np.asarray(getattr(res, k)) for k in ("outcome", "steps", "rot_err_deg", "trans_err_mm", "d_final")
+            }
+            np.savez(os.path.join(out, f"set{i + 1}.npz"), **arrays)
+        per_trial.append((ts, arrays))
         rows.append((ts, small, large))
         summary[ts.name] = dict(paper_size=small, large=large)
     table = paper.table(rows)
+    figures = plotting.reproduce_figures(per_trial, out) if cfg.output.figures else []
     report = (
         "# The paper's section 3 in simulation\n\n"
         f"Plant `{cfg.plant.kind}`; pixel noise σ = {cfg.trial.noise_px} px on every corner and edge "
         f"sample; {lcfg.samples_per_edge} samples per edge; stop when d(T) < {lcfg.stop_d_px} px "
         f"(the paper's rule) or after {lcfg.max_steps} steps of {lcfg.dt} s. Errors at the end "
-        "effector, degrees / millimetres.\n\n" + table + "\n"
+        "effector, degrees / millimetres.\n\n"
+        + table
+        + "\n\n"
+        + "".join(f"![]({os.path.basename(f)})\n" for f in figures)
     )
     _write_common(out, cfg, "reproduce", summary, report)
     print(table)
@@ -396,7 +409,7 @@ def _reproduce_args(p):
 def _cmd_worst_case(args) -> int:
     import dataclasses as dc
 
-    from jvs import worst_case
+    from jvs import plotting, worst_case
 
     cfg = _load(args, "worst-case")
     out = _prepare_out(cfg, "worst-case", args.force)
@@ -439,11 +452,15 @@ def _cmd_worst_case(args) -> int:
         history=np.asarray(res.history),
     )
     w = starts[0]
+    figures = plotting.worst_case_figures(np.asarray(res.history), out) if cfg.output.figures else []
     report = (
         f"# jvs worst-case\n\nAfter {summary['horizon_s']:.2f} s the worst calibration found leaves "
         f"{w['value']:.2f} (° + mm) of tool error, Theorem 1 margin {w['margin']:.3f} "
         f"({'searched inside the PD set' if not args.anywhere else 'searched anywhere in the box'}).\n\n"
-        "| parameter | value |\n|---|---|\n" + "".join(f"| {k} | {w[k]:.4g} |\n" for k in worst_case.PARAMS)
+        "| parameter | value |\n|---|---|\n"
+        + "".join(f"| {k} | {w[k]:.4g} |\n" for k in worst_case.PARAMS)
+        + "\n"
+        + "".join(f"![]({os.path.basename(f)})\n" for f in figures)
     )
     _write_common(out, cfg, "worst-case", summary, report)
     print(json.dumps(w, indent=2))
@@ -496,7 +513,9 @@ def _cmd_plot(args) -> int:
         raise cfgmod.ConfigError(f"run_dir: no trajectory.npz in {args.run_dir!r} (make one with `jvs run`)")
     data = dict(np.load(path))
     dt = float(data.pop("dt"))
-    for f in plotting.run_figures(data, dt, args.run_dir, log_scale=not args.linear):
+    stop = float(data.pop("stop_d_px")) if "stop_d_px" in data else None
+    size = tuple(int(x) for x in data.pop("image_size")) if "image_size" in data else (640, 480)
+    for f in plotting.run_figures(data, dt, args.run_dir, log_scale=not args.linear, stop_d_px=stop, image_size=size):
         print(f"wrote {f}")
     return 0
 
