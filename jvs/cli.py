@@ -432,6 +432,9 @@ def _cmd_worst_case(args) -> int:
         learning_rate=args.learning_rate,
         pd_only=not args.anywhere,
         seed=cfg.trial.seed,
+        on_iteration=lambda i, v: _say(
+            "worst-case", f"iteration {i + 1}/{args.iterations}: largest objective {float(v.max()):.3g}"
+        ),
     )
     order = np.argsort(-np.asarray(res.value))
     starts = [

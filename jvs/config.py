@@ -150,10 +150,12 @@ PLANTS = ("kinematic", "arm", "mjx_arm")
 
 @dataclasses.dataclass(frozen=True)
 class PlantConfig:
-    """``kinematic``: ideal SE(3) body; ``arm``: pure-JAX Puma kinematics; ``mjx_arm``: MJX."""
+    """``kinematic``: ideal SE(3) body; ``arm``: pure-JAX Puma kinematics; ``mjx_arm``: MJX
+    (``physics_dt`` and ``integrator`` as :func:`jvs.plants.mjx_arm.make_mjx_arm`)."""
 
     kind: str = "kinematic"
-    physics_dt: float = 0.002
+    physics_dt: float = 0.02
+    integrator: str = "implicitfast"
     latency: bool = False
 
     def __post_init__(self):
@@ -611,6 +613,7 @@ def build_plant(cfg: Config, scene):
             scene.goal_camera,
             control_dt=cfg.loop.dt,
             timestep=cfg.plant.physics_dt,
+            integrator=cfg.plant.integrator,
             latency=cfg.plant.latency,
             dtype=dtype,
         )

@@ -18,6 +18,7 @@ smooth; outcomes other than timeout (feature loss) end a trial early and flatten
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Callable
 
 import jax
 import jax.numpy as jnp
@@ -126,6 +127,7 @@ def search(
     bounds: Bounds = Bounds(),
     pd_only: bool = True,
     seed: int = 0,
+    on_iteration: Callable[[int, jax.Array], None] | None = None,
 ) -> SearchResult:
     """Maximise the tool error over calibration errors by Adam from ``n_starts`` random starts.
 
@@ -139,6 +141,8 @@ def search(
       bounds: the search box.
       pd_only: penalise leaving the PD set of Theorem 1 (margin below 0.05).
       seed: seed of the starts.
+      on_iteration: called as ``on_iteration(i, values)`` after Adam step i with the (S,)
+        objective values (e.g. to print progress).
 
     Returns:
       :class:`SearchResult` (best iterate of each start).
@@ -182,7 +186,7 @@ def search(
     best_m = jnp.zeros((n_starts,), dtype)
     best_o = jnp.zeros((n_starts,), jnp.int32)
     history = []
-    for _ in range(iterations):
+    for it in range(iterations):
         new_u, state, (value, margin, outcome) = step(u, state)
         ok = ((margin > 0) | (not pd_only)) & (value > best_v)  # pd_only: keep iterates inside the PD set
         best_u = jnp.where(ok[:, None], u, best_u)
@@ -190,5 +194,7 @@ def search(
         best_m = jnp.where(ok, margin, best_m)
         best_o = jnp.where(ok, outcome, best_o)
         history.append(value)
+        if on_iteration is not None:
+            on_iteration(it, value)
         u = new_u
     return SearchResult(to_z(best_u), best_v, best_m, best_o, jnp.stack(history))

@@ -271,6 +271,7 @@ def test_mjx_matches_mujoco_c(mjx_arm):
     """Same model, same initial state and servo commands: MJX vs mj_step."""
     m = mjx_arm_mod.load_mj_model(timestep=0.01)
     m.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_LIMIT)
+    m.opt.integrator = int(mujoco.mjtIntegrator.mjINT_IMPLICITFAST)  # make_mjx_arm's default
     d = mujoco.MjData(m)
     q0 = np.asarray(dh.PUMA560_QN) + 0.1
     ctrl = np.array([0.3, -0.2, 0.4, 0.5, -0.6, 0.7])

@@ -139,7 +139,8 @@ def make_mjx_arm(
     goal_tool: lie.Pose,
     *,
     control_dt: float = 0.04,
-    timestep: float = 0.002,
+    timestep: float = 0.02,
+    integrator: str = "implicitfast",
     q_nom=dhk.PUMA560_QN,
     dh: dhk.DHParams = dhk.PUMA560,
     tool: lie.Pose | None = None,
@@ -160,7 +161,13 @@ def make_mjx_arm(
     Args:
       control_dt: the loop's control period (s); with ``timestep`` it fixes
         ``substeps = round(control_dt / timestep)``. ``step(dt)`` then uses ``dt / substeps``.
-      timestep: physics timestep (s).
+      timestep: physics timestep (s). The default 20 ms (2 substeps of a 40 ms period) with
+        ``implicitfast`` stays within 0.33 mm / 0.027° of a 1 ms reference along closed-loop tool
+        paths, against 0.37 mm / 0.016° for the former default, Euler at 2 ms, with a tenth of the
+        physics steps (docs/arm.md, ``experiments/mjx_integrators.py``).
+      integrator: MuJoCo integrator, "implicitfast" (default; implicit in the velocity-dependent
+        forces, so the stiff velocity servos stay stable at long steps), "euler" (diverges above
+        ~4 ms here) or "rk4".
       physics_limits: keep MuJoCo's joint-limit constraints (then the constraint solver runs;
         with ``solver_iterations > 1`` it is a ``while_loop`` and reverse-mode AD fails).
         Off by default: the plant stops joints at their limits itself.
@@ -182,7 +189,15 @@ def make_mjx_arm(
         raise ValueError(f"control_dt={control_dt} must be a whole multiple of timestep={timestep}")
     if not (isinstance(solver_iterations, int) and solver_iterations >= 1):
         raise ValueError(f"solver_iterations must be an int ≥ 1, got {solver_iterations!r}")
+    integrators = {
+        "euler": mujoco.mjtIntegrator.mjINT_EULER,
+        "implicitfast": mujoco.mjtIntegrator.mjINT_IMPLICITFAST,
+        "rk4": mujoco.mjtIntegrator.mjINT_RK4,
+    }
+    if integrator not in integrators:
+        raise ValueError(f"integrator must be one of {list(integrators)}, got {integrator!r}")
     m = load_mj_model(timestep=timestep, kv=kv)
+    m.opt.integrator = int(integrators[integrator])
     m.opt.iterations = solver_iterations
     if not physics_limits:
         m.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_LIMIT)
