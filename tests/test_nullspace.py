@@ -244,9 +244,9 @@ def test_f_weights_drop_points():
     bad[:3] += 40.0
     w = np.ones(24)
     w[:3] = 0.0
-    fm = jax.jit(lambda a, b, w: fm.fundamental_matrix(a, b, w, refine=3))
-    f_w = fm(jnp.asarray(x1), jnp.asarray(bad), jnp.asarray(w))
-    f_ref = fm(jnp.asarray(x1[3:]), jnp.asarray(x2[3:]), jnp.ones(21))
+    f_of = jax.jit(lambda a, b, w: fm.fundamental_matrix(a, b, w, refine=3))
+    f_w = f_of(jnp.asarray(x1), jnp.asarray(bad), jnp.asarray(w))
+    f_ref = f_of(jnp.asarray(x1[3:]), jnp.asarray(x2[3:]), jnp.ones(21))
     assert _sign_free(f_w[None], f_ref[None]).max() < 1e-8
 
 
