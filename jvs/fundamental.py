@@ -69,6 +69,17 @@ def _frobenius_unit(f: jax.Array) -> jax.Array:
     return _safe_div(f, _norm(f.reshape(-1)))
 
 
+def _normalised(x_target, x_current, weights):
+    """Shape checks, default weights, both Hartley similarities and the normalised homogeneous
+    points: ``(weights (N,), T1, T2, m1 (N, 3), m2 (N, 3))``."""
+    _check_pairs(x_target, x_current)
+    if weights is None:
+        weights = jnp.ones(x_target.shape[0], x_target.dtype)
+    t1 = _hartley(x_target, weights)
+    t2 = _hartley(x_current, weights)
+    return weights, t1, t2, _mm(_homogeneous(x_target), t1.T), _mm(_homogeneous(x_current), t2.T)
+
+
 def fundamental_matrix(
     x_target: jax.Array,
     x_current: jax.Array,
@@ -94,13 +105,7 @@ def fundamental_matrix(
     Returns:
       (3, 3) ``F`` with ``x_targetᵀ F x_current = 0`` (eq 5), rank 2, unit Frobenius norm.
     """
-    _check_pairs(x_target, x_current)
-    if weights is None:
-        weights = jnp.ones(x_target.shape[0], x_target.dtype)
-    t1 = _hartley(x_target, weights)
-    t2 = _hartley(x_current, weights)
-    m1 = _mm(_homogeneous(x_target), t1.T)
-    m2 = _mm(_homogeneous(x_current), t2.T)
+    weights, t1, t2, m1, m2 = _normalised(x_target, x_current, weights)
     design = (m1[:, :, None] * m2[:, None, :]).reshape(-1, 9) * weights[:, None]
     f_hat = _rank2(smallest_right_singular_vector(design).reshape(3, 3))
     if refine > 0:
@@ -261,13 +266,7 @@ def refine_fundamental_sampson(
     Returns:
       (3, 3) refined F, ``x_targetᵀ F x_current ≈ 0`` (eq 5), rank 2, unit Frobenius norm.
     """
-    _check_pairs(x_target, x_current)
-    if weights is None:
-        weights = jnp.ones(x_target.shape[0], x_target.dtype)
-    t1 = _hartley(x_target, weights)
-    t2 = _hartley(x_current, weights)
-    m1 = _mm(_homogeneous(x_target), t1.T)
-    m2 = _mm(_homogeneous(x_current), t2.T)
+    weights, t1, t2, m1, m2 = _normalised(x_target, x_current, weights)
     # F = T1ᵀ F̂ T2  ⇒  F̂ = T1⁻ᵀ F T2⁻¹.
     f_hat = _frobenius_unit(_mm(_mm(_hartley_inverse(t1).T, f), _hartley_inverse(t2)))
     f_hat = _sampson_lm(f_hat, m1, m2, weights, t1[0, 0], t2[0, 0], iterations)
