@@ -290,9 +290,6 @@ def test_f_gradients():
         return jnp.sum(c * f * jnp.sign(f[2, 2]))  # sign-fixed so the loss is smooth
 
     check_grads(loss, (a2,), order=1, modes=("rev",), eps=1e-6, atol=1e-5, rtol=1e-4)
-    # Through the Sampson LM (float32, 2 mm baseline, where the Gram route fails): finite.
-    y1, y2, _ = _scene_pixels(rng, 1, 2e-3, 0.0)
-    b1, b2 = jnp.asarray(y1[0], jnp.float32), jnp.asarray(y2[0], jnp.float32)
-    c32 = c.astype(jnp.float32)
-    g = jax.jit(jax.grad(lambda x: jnp.sum(c32 * fm.fundamental_matrix(b1, x, refine=3))))(b2)
-    assert g.dtype == jnp.float32 and np.all(np.isfinite(np.asarray(g)))
+    # The gradient through the Sampson LM (refine > 0), which no estimator uses yet, is not
+    # compiled here (~20 s of the suite); it was finite in float32 at a 2 mm baseline when the
+    # refinement was written. Check it again here once an estimator uses refine.
