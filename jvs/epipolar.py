@@ -244,7 +244,11 @@ def rotation_from_h_infinity(h_inf: jax.Array, a_est: jax.Array) -> tuple[jax.Ar
     """
     if h_inf.shape != (3, 3) or a_est.shape != (3, 3):
         raise ValueError(f"h_inf and a_est must be 3x3, got {h_inf.shape} and {a_est.shape}")
-    m = _det1(lie.inv3(a_est) @ h_inf @ a_est)
+    return _rotation_from_m(_det1(lie.inv3(a_est) @ h_inf @ a_est))
+
+
+def _rotation_from_m(m: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """:func:`rotation_from_h_infinity` from ``M = a_est⁻¹ H∞ a_est`` (det 1) directly."""
     cos_t = jnp.clip(0.5 * (jnp.trace(m) - 1.0), -1.0, 1.0)
     sin_sq = 1.0 - cos_t**2
     sin_t = jnp.where(sin_sq > 1e-12, jnp.sqrt(jnp.where(sin_sq > 1e-12, sin_sq, 1.0)), 0.0)
@@ -305,12 +309,12 @@ def translation_directions(
     a_inv = lie.inv3(a_est)
     m1 = cam.homogeneous(x_target) @ a_inv.T
     m2 = cam.homogeneous(x_current) @ a_inv.T
-    return _translation_directions(f, h_inf, a_est, a_inv, m1, m2)
+    return _translation_directions(f, _det1(a_inv @ h_inf @ a_est), a_inv, m1, m2)
 
 
-def _translation_directions(f, h_inf, a_est, a_inv, m1, m2):
-    """:func:`translation_directions` on normalised rays ``m1``, ``m2`` (N, 3) and a known ``a_est⁻¹``."""
-    m = _det1(a_inv @ h_inf @ a_est)
+def _translation_directions(f, m, a_inv, m1, m2):
+    """:func:`translation_directions` from ``M = a_est⁻¹ H∞ a_est`` (det 1), a known ``a_est⁻¹`` and
+    the normalised rays ``m1``, ``m2`` (N, 3)."""
     e_target, e_current = epipoles(f)
     u1 = lie.normalize(a_inv @ e_target)
     u2 = lie.normalize(a_inv @ e_current)
@@ -472,12 +476,18 @@ def _finish(ctx: Context, current: cam.Measurement, h_inf, theta, axis, t1, t2, 
     )
 
 
-def _directions(ctx: Context, current: cam.Measurement, f: jax.Array, h_inf: jax.Array):
-    """θ, axis and both translation directions from F and H∞ (shared by the F-based estimators)."""
-    theta, axis = rotation_from_h_infinity(h_inf, ctx.a_est)
-    m2 = cam.homogeneous(current.corners) @ ctx.a_est_inv.T
-    t1, t2 = _translation_directions(f, h_inf, ctx.a_est, ctx.a_est_inv, ctx.goal_rays, m2)
+def _directions(ctx: Context, rays: jax.Array, f: jax.Array, h_inf: jax.Array):
+    """θ, axis and both translation directions from F and H∞ (shared by the F-based estimators);
+    ``rays`` (N, 3) are the current corners' normalised rays. ``M = a_est⁻¹ H∞ a_est`` once."""
+    m = _det1(ctx.a_est_inv @ h_inf @ ctx.a_est)
+    theta, axis = _rotation_from_m(m)
+    t1, t2 = _translation_directions(f, m, ctx.a_est_inv, ctx.goal_rays, rays)
     return theta, axis, t1, t2
+
+
+def _rays(ctx: Context, current: cam.Measurement) -> jax.Array:
+    """(N, 3) normalised rays ``a_est⁻¹ (u, v, 1)`` of the current corners."""
+    return cam.homogeneous(current.corners) @ ctx.a_est_inv.T
 
 
 def estimate_vanishing(ctx: Context, current: cam.Measurement, key: jax.Array) -> Estimate:
@@ -493,7 +503,7 @@ def estimate_vanishing(ctx: Context, current: cam.Measurement, key: jax.Array) -
     v_cur = vanishing_points(current.edge_samples, ctx.lines_by_direction, ctx.a_est_inv)
     h_inf = h_infinity_from_vanishing_points(v_cur, ctx.goal_vps, conditioner=ctx.a_est_inv)
     f = fundamental_matrix(ctx.goal.corners, current.corners)
-    return _finish(ctx, current, h_inf, *_directions(ctx, current, f, h_inf), f=f)
+    return _finish(ctx, current, h_inf, *_directions(ctx, _rays(ctx, current), f, h_inf), f=f)
 
 
 def rotation_from_essential(f: jax.Array, a_est: jax.Array, x_target: jax.Array, x_current: jax.Array) -> jax.Array:
@@ -533,10 +543,10 @@ def _rotation_from_essential(f, a_est, m1, m2) -> jax.Array:
 def estimate_essential(ctx: Context, current: cam.Measurement, key: jax.Array) -> Estimate:
     """A calibrated pipeline under calibration error: ``H∞ = a_est R_E a_est⁻¹`` from E."""
     f = fundamental_matrix(ctx.goal.corners, current.corners)
-    m2 = cam.homogeneous(current.corners) @ ctx.a_est_inv.T
-    r = _rotation_from_essential(f, ctx.a_est, ctx.goal_rays, m2)
+    rays = _rays(ctx, current)
+    r = _rotation_from_essential(f, ctx.a_est, ctx.goal_rays, rays)
     h_inf = _det1(ctx.a_est @ r @ ctx.a_est_inv)
-    return _finish(ctx, current, h_inf, *_directions(ctx, current, f, h_inf), f=f)
+    return _finish(ctx, current, h_inf, *_directions(ctx, rays, f, h_inf), f=f)
 
 
 def estimate_oracle(ctx: Context, current: cam.Measurement, key: jax.Array) -> Estimate:
@@ -552,7 +562,7 @@ def estimate_oracle(ctx: Context, current: cam.Measurement, key: jax.Array) -> E
     r = lie.so3_exp(truth.noise * jax.random.normal(k1, (3,), dt)) @ truth.rel.rot
     a = truth.a_true
     h_inf = _det1(a @ r @ lie.inv3(a))
-    theta, axis = rotation_from_h_infinity(h_inf, ctx.a_est)
+    theta, axis = _rotation_from_m(_det1(ctx.a_est_inv @ h_inf @ ctx.a_est))
     a_t = cam.a_tilde(a, ctx.a_est)
     t = truth.rel.trans
     t1 = lie.normalize(lie.normalize(a_t @ t) + truth.noise * jax.random.normal(k2, (3,), dt))
