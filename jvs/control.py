@@ -1,9 +1,14 @@
-"""Control laws as pure functions ``law(gains, ctx, current, est) -> twist`` (paper eqs 9–10).
+"""Control laws as pure functions ``law(gains, ctx, current, est) -> twist`` (paper eqs 9–10, and
+the classic laws beside it).
 
 Every law has that one signature (single example): ``gains`` its own parameter pytree, ``ctx``
 the trial's :class:`jvs.epipolar.Context` (``a_est``, the goal image), ``current`` the current
 image's measurement and ``est`` the estimator's :class:`jvs.epipolar.Estimate`. :data:`LAWS` lists
-them by name; a new law is one function plus one line there.
+them by name; a new law is one function plus one line there. A :class:`Law` also declares what it
+needs and when it is done: ``needs_estimate`` (False: the loop runs no pose estimator, and ``est``
+is :func:`no_estimate`), ``stop`` (its stop rule: :func:`stop_pose`, d(T) and θ, or
+:func:`stop_feature`, ‖s − s*‖ in pixels) and ``reads_truth`` (analysis options that read the true
+pose, e.g. IBVS with the true depths).
 
 The commanded twist ``(ω_r, v_r)`` is a body twist of the frame the controller believes is the
 camera, i.e. the robot's tool frame; the true camera moves by ``Ad(R̃, T̃)`` of it (eq 11).
@@ -15,6 +20,22 @@ printed uses ``ÃT/‖ÃT‖`` — a direction in the *target* frame, from the t
 as a body velocity (``literal=True``). The two agree when R = I; for a rotated start the literal
 law first moves off at the angle between T and RᵀT, and its Lyapunov cross term ``Tᵀ R R̃ Ã T``
 is no longer sign-definite (see ``docs/control.md``).
+
+Classic laws (``docs/baselines.md``), each on pixels and ``a_est`` only:
+
+* ``ibvs``: image-based visual servoing, ``(v, ω) = −λ L⁺ (s − s*)`` (Espiau, Chaumette & Rives
+  1992; Chaumette & Hutchinson 2006, eqs 3–5), L at the current, desired or mean features (ViSP's
+  ``vpServo::CURRENT / DESIRED / MEAN``), depths fixed, per-point desired, or true (analysis).
+* ``pbvs``: position-based visual servoing on ``(t, θu)`` (Chaumette & Hutchinson 2006,
+  section V): R̂ and the translation direction from the loop's estimator (the essential matrix
+  with ``estimator: essential``), the translation's scale from an assumed goal depth; the
+  camera-frame variant (``s = (c*t_c, θu)``, a straight camera path) and the target-frame one
+  (``s = (c t_o, θu)``, the target point on a straight image path).
+* ``vs_2_5d``: 2-1/2-D visual servoing (Malis, Chaumette & Boudet 1999): a reference image point,
+  the log depth ratio ``log(Z/Z*)`` and ``θu``.
+
+Common options of the classic laws: constant or adaptive gain (ViSP's ``vpAdaptiveGain``,
+:func:`adaptive_gain`) and velocity saturation that scales the whole twist (:func:`saturate`).
 """
 
 from __future__ import annotations
@@ -26,7 +47,7 @@ from typing import Any, NamedTuple
 import jax
 import jax.numpy as jnp
 
-from jvs import stability
+from jvs import lie, stability
 from jvs.camera import Measurement
 from jvs.epipolar import Context, Estimate
 
@@ -69,9 +90,118 @@ def pose_control(gains: Gains, ctx: Context, current: Measurement, est: Estimate
     return jnp.concatenate([omega, v])
 
 
+# --------------------------------------------------------------------------- stop rules
+
+
+class StopThresholds(NamedTuple):
+    """The loop's stop thresholds, handed to every law's stop rule.
+
+    Attributes:
+      d_px: () d(T) threshold (px), noise-aware when the loop makes it so.
+      theta: () estimated-θ threshold (rad).
+      feature_px: () threshold of the feature error ‖s − s*‖ (px, the stacked corners).
+    """
+
+    d_px: jax.Array
+    theta: jax.Array
+    feature_px: jax.Array
+
+
+def feature_error_px(ctx: Context, current: Measurement) -> jax.Array:
+    """() ‖s − s*‖: the stacked pixel distance of the current corners (N, 2) from the goal's."""
+    return lie.safe_norm((current.corners - ctx.goal.corners).reshape(-1))
+
+
+def stop_pose(gains, ctx: Context, current: Measurement, est: Estimate, thr: StopThresholds):
+    """The paper's rule (d(T) below ``thr.d_px``) and the estimated θ below ``thr.theta``.
+
+    Returns:
+      ``(converged, residual)``: () bool and () d(T) in pixels (the loop's ``d_final``).
+    """
+    return (est.d < thr.d_px) & (est.theta <= thr.theta), est.d
+
+
+def stop_feature(gains, ctx: Context, current: Measurement, est: Estimate, thr: StopThresholds):
+    """ViSP's and the toolbox's rule for image-based laws: ‖s − s*‖ < ``thr.feature_px`` (px).
+
+    Returns:
+      ``(converged, residual)``: () bool and () ‖s − s*‖ in pixels (the loop's ``d_final``).
+    """
+    err = feature_error_px(ctx, current)
+    return err < thr.feature_px, err
+
+
+def no_estimate(dtype) -> Estimate:
+    """The placeholder ``est`` a law with ``needs_estimate=False`` receives (identity, zeros, ok)."""
+    z3 = jnp.zeros(3, dtype)
+    return Estimate(
+        h_inf=jnp.eye(3, dtype=dtype),
+        theta=jnp.zeros((), dtype),
+        axis=z3,
+        t_target=z3,
+        t_current=z3,
+        d=jnp.zeros((), dtype),
+        ok=jnp.array(True),
+    )
+
+
+# --------------------------------------------------------------------------- options shared by the classic laws
+
+
+def adaptive_gain(k, k_zero, k_slope, err_norm) -> jax.Array:
+    """ViSP's ``vpAdaptiveGain``: ``λ(x) = (λ0 − λ∞) exp(−λ'0 x / (λ0 − λ∞)) + λ∞``.
+
+    Args:
+      k: () λ∞, the gain for large errors (the constant gain when not adaptive).
+      k_zero: () λ0, the gain at zero error; ``k_zero ≤ k`` (e.g. 0, the default) means a
+        constant gain ``k``.
+      k_slope: () λ'0, the slope of λ at zero error.
+      err_norm: () ‖e‖∞ of the law's task error (ViSP's ``vpAdaptiveGain(const vpColVector&)``
+        takes the infinity norm).
+
+    Returns:
+      () the gain λ(‖e‖∞).
+    """
+    diff = k_zero - k
+    adaptive = diff > 0
+    safe = jnp.where(adaptive, diff, jnp.ones_like(diff))
+    return jnp.where(adaptive, safe * jnp.exp(-k_slope * err_norm / safe) + k, k)
+
+
+def saturate(twist: jax.Array, omega_max, v_max) -> jax.Array:
+    """Scale the whole (6,) twist ``(ω, v)`` so that ‖ω‖ ≤ ``omega_max`` and ‖v‖ ≤ ``v_max``.
+
+    One factor for all six components keeps the twist's direction (and so the law's path); a
+    limit of 0 means none.
+    """
+    one = jnp.ones_like(twist[0])
+    nw, nv = lie.safe_norm(twist[:3]), lie.safe_norm(twist[3:])
+    fw = jnp.where((omega_max > 0) & (nw > omega_max), omega_max / jnp.where(nw > 0, nw, one), one)
+    fv = jnp.where((v_max > 0) & (nv > v_max), v_max / jnp.where(nv > 0, nv, one), one)
+    return jnp.minimum(fw, fv) * twist
+
+
+def _servo(gains, err: jax.Array, twist: jax.Array) -> jax.Array:
+    """``−λ(‖e‖∞) · twist`` saturated: the common tail of the classic laws; ``twist`` (6,) is
+    ``(ω, v)`` for unit gain (before the minus sign)."""
+    lam = adaptive_gain(gains.k, gains.k_zero, gains.k_slope, jnp.max(jnp.abs(err)))
+    return saturate(-lam * twist, gains.omega_max, gains.v_max)
+
+
+def _off_at_zero():
+    """Metadata of a gain that may be 0 (the option is off), for :mod:`jvs.config`."""
+    return dict(off_at_zero=True)
+
+
+def _common_defaults(dtype) -> dict:
+    z = jnp.zeros((), dtype)
+    return dict(k_zero=z, k_slope=jnp.asarray(1.0, dtype), v_max=z, omega_max=z)
+
+
 # --------------------------------------------------------------------------- classic image-based visual servoing
 
 INTERACTIONS = ("desired", "current", "mean")
+IBVS_DEPTHS = ("fixed", "desired", "true")
 
 
 @jax.tree_util.register_dataclass
@@ -80,28 +210,50 @@ class IBVSGains:
     """Classic image-based visual servoing (Espiau, Chaumette & Rives 1992), for comparison.
 
     Attributes:
-      k: () rate λ of the feature error (1/s).
-      z_goal: () the depth the controller assumes for every feature (m): IBVS needs one, the
-        Taylor–Ostrowski law does not.
+      k: () rate λ of the feature error (1/s); λ∞ when the gain is adaptive.
+      z_goal: () or (N,) the depth(s) Z* of the desired features (m), goal camera frame: IBVS
+        needs one, the Taylor–Ostrowski law does not. A scalar is one depth for every point.
+      k_zero: () λ0 of :func:`adaptive_gain` (0: constant gain ``k``).
+      k_slope: () λ'0 of :func:`adaptive_gain`.
+      v_max, omega_max: () saturation of ‖v‖ (m/s) and ‖ω‖ (rad/s) by :func:`saturate` (0: none).
       interaction: static; the interaction matrix at the "desired" features, the "current" ones,
-        or their "mean" (Malis 2004), all at depth ``z_goal``.
+        or their "mean" (Malis 2004) — ViSP's ``DESIRED / CURRENT / MEAN``.
+      depth: static; "fixed" or "desired": every point at its ``z_goal`` (a scalar or the
+        per-point desired depths Z*; the current features use them too, the usual choice when
+        no depth is measured); "true": **analysis only** — the current features at their true
+        current depths and the desired at their true goal depths (triangulated from the true
+        pose and the true A; the law then reads the truth, as RVC3's ``IBVS(depth=None)``).
     """
 
     k: jax.Array
     z_goal: jax.Array
+    k_zero: jax.Array = dataclasses.field(metadata=_off_at_zero())
+    k_slope: jax.Array
+    v_max: jax.Array = dataclasses.field(metadata=_off_at_zero())
+    omega_max: jax.Array = dataclasses.field(metadata=_off_at_zero())
     interaction: str = dataclasses.field(default="mean", metadata=dict(static=True))
+    depth: str = dataclasses.field(default="fixed", metadata=dict(static=True))
 
     def __post_init__(self):
         if self.interaction not in INTERACTIONS:
             raise ValueError(f"interaction must be one of {INTERACTIONS}, got {self.interaction!r}")
+        if self.depth not in IBVS_DEPTHS:
+            raise ValueError(f"depth must be one of {IBVS_DEPTHS}, got {self.depth!r}")
 
     @staticmethod
-    def default(dtype=jnp.float32, z_goal: float = 0.5) -> IBVSGains:
-        return IBVSGains(jnp.asarray(1.0, dtype), jnp.asarray(z_goal, dtype))
+    def default(dtype=jnp.float32, z_goal: float = 0.5, interaction: str = "mean", depth: str = "fixed") -> IBVSGains:
+        return IBVSGains(
+            jnp.asarray(1.0, dtype),
+            jnp.asarray(z_goal, dtype),
+            **_common_defaults(dtype),
+            interaction=interaction,
+            depth=depth,
+        )
 
 
 def _interaction_matrix(m: jax.Array, z) -> jax.Array:
-    """(2N, 6) image Jacobian of normalised points ``m`` (N, 2) at depth ``z`` for twist (v, ω)."""
+    """(2N, 6) image Jacobian of normalised points ``m`` (N, 2) at depth(s) ``z`` (() or (N,))
+    for the camera twist (v, ω) (Chaumette & Hutchinson 2006, eq 11)."""
     x, y = m[:, 0], m[:, 1]
     zero, one = jnp.zeros_like(x), jnp.ones_like(x)
     inv_z = one / z
@@ -110,32 +262,246 @@ def _interaction_matrix(m: jax.Array, z) -> jax.Array:
     return jnp.stack([row_u, row_v], axis=1).reshape(-1, 6)
 
 
+def _normalised(ctx: Context, pixels: jax.Array) -> jax.Array:
+    """(N, 2) pixels → (N, 2) normalised coordinates by ``a_est⁻¹`` (affine: last row (0, 0, 1))."""
+    a_inv = ctx.a_est_inv
+    return pixels @ a_inv[:2, :2].T + a_inv[:2, 2]
+
+
+def triangulate(m1: jax.Array, m2: jax.Array, rot: jax.Array, trans: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """Depths of corresponding rays in two views: least squares of ``z1 m1 = z2 R m2 + T``.
+
+    Args:
+      m1: (N, 3) rays ``(x, y, 1)`` in frame 1 (the goal camera).
+      m2: (N, 3) rays ``(x, y, 1)`` in frame 2 (the current camera).
+      rot, trans: (3, 3), (3,) pose of frame 2 in frame 1 (``P1 = R P2 + T``); with a unit
+        ``trans`` the depths are up to the baseline's scale (their ratios are not).
+
+    Returns:
+      ``(z1, z2)``: (N,) depths (third coordinates) in frame 1 and frame 2.
+    """
+    b = m2 @ rot.T  # R m2, (N, 3)
+    a11 = jnp.sum(m1 * m1, axis=1)
+    a12 = -jnp.sum(m1 * b, axis=1)
+    a22 = jnp.sum(b * b, axis=1)
+    r1 = m1 @ trans
+    r2 = -(b @ trans)
+    det = a11 * a22 - a12 * a12
+    safe = jnp.where(jnp.abs(det) > 1e-30, det, jnp.ones_like(det))
+    return (a22 * r1 - a12 * r2) / safe, (a11 * r2 - a12 * r1) / safe
+
+
+def _true_depths(ctx: Context, current: Measurement) -> tuple[jax.Array, jax.Array]:
+    """(N,) true goal and current depths from ``ctx.truth`` (analysis only; see IBVSGains.depth)."""
+    truth = ctx.truth
+    if truth is None:
+        raise ValueError("IBVS with depth 'true' needs ctx.truth (the loop sets it for a law that reads the truth)")
+    a_inv = lie.inv3(truth.a_true)
+    h = lambda px: jnp.concatenate([px, jnp.ones_like(px[:, :1])], axis=1) @ a_inv.T  # noqa: E731
+    return triangulate(h(ctx.goal.corners), h(current.corners), truth.rel.rot, truth.rel.trans)
+
+
 def ibvs_control(gains: IBVSGains, ctx: Context, current: Measurement, est: Estimate) -> jax.Array:
     """``(v, ω) = −λ L⁺ (s − s*)`` on the corners, normalised by ``a_est``.
 
     Args:
-      gains: IBVS gains.
-      ctx: the trial's context: ``a_est⁻¹`` (affine: last row (0, 0, 1)) and the goal image's
-        corners (the desired features s*).
+      gains: IBVS gains (interaction matrix, depths, gain schedule, saturation).
+      ctx: the trial's context: ``a_est⁻¹`` and the goal image's corners (the desired features s*).
       current: the current image; its (N, 2) corners are s.
-      est: unused (IBVS needs no pose estimate).
+      est: unused (IBVS needs no pose estimate: the loop runs none).
 
     Returns:
       (6,) commanded body twist ``(ω, v)`` of the tool frame (jvs order: angular first).
     """
-    a_inv = ctx.a_est_inv
-    s = current.corners @ a_inv[:2, :2].T + a_inv[:2, 2]
-    s_star = ctx.goal.corners @ a_inv[:2, :2].T + a_inv[:2, 2]
-    if gains.interaction == "desired":
-        lmat = _interaction_matrix(s_star, gains.z_goal)
-    elif gains.interaction == "current":
-        lmat = _interaction_matrix(s, gains.z_goal)
+    s = _normalised(ctx, current.corners)
+    s_star = _normalised(ctx, ctx.goal.corners)
+    n = s.shape[0]
+    if gains.depth == "true":
+        z_star, z_now = _true_depths(ctx, current)
     else:
-        lmat = 0.5 * (_interaction_matrix(s, gains.z_goal) + _interaction_matrix(s_star, gains.z_goal))
+        z_star = z_now = jnp.broadcast_to(gains.z_goal, (n,))
+    if gains.interaction == "desired":
+        lmat = _interaction_matrix(s_star, z_star)
+    elif gains.interaction == "current":
+        lmat = _interaction_matrix(s, z_now)
+    else:
+        lmat = 0.5 * (_interaction_matrix(s, z_now) + _interaction_matrix(s_star, z_star))
     err = (s - s_star).reshape(-1)
     # L⁺ e by the normal equations (L has full column rank for ≥ 3 non-collinear points).
-    xi = -gains.k * jnp.linalg.solve(lmat.T @ lmat, lmat.T @ err)  # (v, ω)
-    return jnp.concatenate([xi[3:], xi[:3]])
+    xi = jnp.linalg.solve(lmat.T @ lmat, lmat.T @ err)  # (v, ω) for unit gain
+    return _servo(gains, err, jnp.concatenate([xi[3:], xi[:3]]))
+
+
+# --------------------------------------------------------------------------- pose from an estimate
+
+
+def _rotation_estimate(est: Estimate) -> tuple[jax.Array, jax.Array]:
+    """``(θu, R̂ = exp(J(θu)))`` of an estimate: (3,), (3, 3); frame 2 in frame 1."""
+    theta_u = est.theta * est.axis
+    return theta_u, lie.so3_exp(theta_u)
+
+
+def _reconstruct(ctx: Context, current: Measurement, est: Estimate, z_goal):
+    """The scene as the estimate and an assumed goal depth give it.
+
+    The estimate's R̂ and the goal-frame translation direction ``t_target`` triangulate the
+    corners for a unit baseline; the scale is fixed by the assumed mean goal depth ``z_goal``
+    (the one metric datum a calibrated PBVS needs beyond the images).
+
+    Returns:
+      ``(theta_u, rot, trans, m1, m2, z1, z2)``: θu (3,), R̂ (3, 3), T̂ (3,) in metres (frame 2 in
+      frame 1), the goal and current normalised rays (N, 3) and their depths (N,) (metres).
+    """
+    theta_u, rot = _rotation_estimate(est)
+    ones = jnp.ones_like(current.corners[:, :1])
+    m1 = jnp.concatenate([_normalised(ctx, ctx.goal.corners), ones], axis=1)
+    m2 = jnp.concatenate([_normalised(ctx, current.corners), ones], axis=1)
+    z1, z2 = triangulate(m1, m2, rot, est.t_target)
+    mean_z1 = jnp.mean(z1)
+    scale = z_goal / jnp.where(jnp.abs(mean_z1) > 1e-30, mean_z1, jnp.ones_like(mean_z1))
+    return theta_u, rot, scale * est.t_target, m1, m2, scale * z1, scale * z2
+
+
+# --------------------------------------------------------------------------- position-based visual servoing
+
+PBVS_FRAMES = ("camera", "target")
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class PBVSGains:
+    """Position-based visual servoing on ``(t, θu)`` (Chaumette & Hutchinson 2006, section V).
+
+    Attributes:
+      k: () rate λ (1/s); λ∞ when adaptive.
+      z_goal: () assumed mean depth of the target's corners from the goal camera (m): the
+        essential matrix gives the translation up to scale, this fixes it.
+      k_zero, k_slope: λ0 and λ'0 of :func:`adaptive_gain` (k_zero 0: constant gain).
+      v_max, omega_max: saturation (0: none), :func:`saturate`.
+      frame: static; "camera": ``s = (c*t_c, θu)``, ``v = −λ R̂ᵀ T̂``, ``ω = −λ θu`` (the camera
+        moves on a straight line); "target": ``s = (c t_o, θu)`` with o the reference corner,
+        ``v = −λ ((c*t_o − c t_o) + [c t_o]× θu)``, ``ω = −λ θu`` (o moves on a straight line
+        in the image).
+      ref_point: static; index of the target corner o of the "target" variant.
+    """
+
+    k: jax.Array
+    z_goal: jax.Array
+    k_zero: jax.Array = dataclasses.field(metadata=_off_at_zero())
+    k_slope: jax.Array
+    v_max: jax.Array = dataclasses.field(metadata=_off_at_zero())
+    omega_max: jax.Array = dataclasses.field(metadata=_off_at_zero())
+    frame: str = dataclasses.field(default="camera", metadata=dict(static=True))
+    ref_point: int = dataclasses.field(default=0, metadata=dict(static=True))
+
+    def __post_init__(self):
+        if self.frame not in PBVS_FRAMES:
+            raise ValueError(f"frame must be one of {PBVS_FRAMES}, got {self.frame!r}")
+        if isinstance(self.ref_point, bool) or not isinstance(self.ref_point, int) or self.ref_point < 0:
+            raise ValueError(f"ref_point must be a corner index ≥ 0, got {self.ref_point!r}")
+
+    @staticmethod
+    def default(dtype=jnp.float32, z_goal: float = 0.5, frame: str = "camera") -> PBVSGains:
+        return PBVSGains(jnp.asarray(1.0, dtype), jnp.asarray(z_goal, dtype), **_common_defaults(dtype), frame=frame)
+
+
+def pbvs_control(gains: PBVSGains, ctx: Context, current: Measurement, est: Estimate) -> jax.Array:
+    """PBVS from the loop's estimate (R̂ = exp(J(θu)) and the epipole direction, ``a_est`` only).
+
+    Args:
+      gains: PBVS gains.
+      ctx: the trial's context (``a_est``, goal image).
+      current: the current image.
+      est: the relative-orientation estimate (``estimator: essential`` is the calibrated
+        pipeline's R and t from E).
+
+    Returns:
+      (6,) commanded body twist ``(ω, v)`` of the tool frame.
+    """
+    theta_u, rot, trans, m1, m2, z1, z2 = _reconstruct(ctx, current, est, gains.z_goal)
+    if gains.frame == "camera":
+        t_cur = rot.T @ trans  # c*t_c expressed in the current frame: Ṫ = R v
+        err = jnp.concatenate([trans, theta_u])
+        unit = jnp.concatenate([theta_u, t_cur])  # −λ·(θu, R̂ᵀT̂)
+    else:
+        if gains.ref_point >= m1.shape[0]:
+            raise ValueError(f"ref_point {gains.ref_point} is not a corner index (the target has {m1.shape[0]})")
+        o_now = z2[gains.ref_point] * m2[gains.ref_point]  # c t_o
+        o_goal = z1[gains.ref_point] * m1[gains.ref_point]  # c* t_o
+        err = jnp.concatenate([o_now - o_goal, theta_u])
+        # L_e⁻¹ e with L_e = [[−I, [c t_o]×], [0, I]] (L_θu ≈ I): v = −λ((c*t_o − c t_o) + [c t_o]× θu)
+        unit = jnp.concatenate([theta_u, (o_goal - o_now) + jnp.cross(o_now, theta_u)])
+    return _servo(gains, err, unit)
+
+
+# --------------------------------------------------------------------------- 2-1/2-D visual servoing
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class VS25DGains:
+    """2-1/2-D visual servoing (Malis, Chaumette & Boudet 1999).
+
+    Attributes:
+      k: () rate λ (1/s); λ∞ when adaptive.
+      z_goal: () assumed depth Ẑ* of the reference point from the goal camera (m); it enters only
+        the interaction matrix (the depth ratio ρ = Z/Z* is measured, scale-free).
+      k_zero, k_slope: λ0 and λ'0 of :func:`adaptive_gain` (k_zero 0: constant gain).
+      v_max, omega_max: saturation (0: none), :func:`saturate`.
+      ref_point: static; index of the reference corner.
+    """
+
+    k: jax.Array
+    z_goal: jax.Array
+    k_zero: jax.Array = dataclasses.field(metadata=_off_at_zero())
+    k_slope: jax.Array
+    v_max: jax.Array = dataclasses.field(metadata=_off_at_zero())
+    omega_max: jax.Array = dataclasses.field(metadata=_off_at_zero())
+    ref_point: int = dataclasses.field(default=0, metadata=dict(static=True))
+
+    def __post_init__(self):
+        if isinstance(self.ref_point, bool) or not isinstance(self.ref_point, int) or self.ref_point < 0:
+            raise ValueError(f"ref_point must be a corner index ≥ 0, got {self.ref_point!r}")
+
+    @staticmethod
+    def default(dtype=jnp.float32, z_goal: float = 0.5) -> VS25DGains:
+        return VS25DGains(jnp.asarray(1.0, dtype), jnp.asarray(z_goal, dtype), **_common_defaults(dtype))
+
+
+def vs_2_5d_control(gains: VS25DGains, ctx: Context, current: Measurement, est: Estimate) -> jax.Array:
+    """2-1/2-D visual servoing: ``e = (x − x*, y − y*, log ρ, θu)`` of a reference point.
+
+    With the extended point ``m_e = (x, y, log Z)``, ``ṁ_e = L_v v + L_vω ω`` (Malis et al. 1999,
+    eqs 14–16), ``L_v = (1/Z) [[−1, 0, x], [0, −1, y], [0, 0, −1]]`` and
+    ``L_vω = [[xy, −(1 + x²), y], [1 + y², −xy, −x], [−y, x, 0]]``; the law is ``ω = −λ θu`` and
+    ``v = −L_v⁻¹ (λ e_v + L_vω ω)`` with ``Z = ρ Ẑ*``. ρ = Z/Z* comes from the estimate's R̂ and
+    epipole by triangulation (scale-free); x, y are the reference corner's normalised coordinates.
+
+    Returns:
+      (6,) commanded body twist ``(ω, v)`` of the tool frame.
+    """
+    theta_u, rot, _, m1, m2, z1, z2 = _reconstruct(ctx, current, est, jnp.ones_like(gains.z_goal))
+    i = gains.ref_point
+    if i >= m1.shape[0]:
+        raise ValueError(f"ref_point {i} is not a corner index (the target has {m1.shape[0]})")
+    safe = lambda x: jnp.where(jnp.abs(x) > 1e-30, x, jnp.ones_like(x))  # noqa: E731
+    rho = z2[i] / safe(z1[i])
+    x, y = m2[i, 0], m2[i, 1]
+    log_rho = jnp.log(jnp.where(rho > 0, rho, jnp.ones_like(rho)))
+    e_v = jnp.stack([x - m1[i, 0], y - m1[i, 1], log_rho])
+    err = jnp.concatenate([e_v, theta_u])
+    z = rho * gains.z_goal
+    one, zero = jnp.ones_like(x), jnp.zeros_like(x)
+    # L_v⁻¹ in closed form: L_v = (1/Z) [[−1, 0, x], [0, −1, y], [0, 0, −1]] is its own inverse up to Z².
+    l_v_inv = z * jnp.stack([jnp.stack([-one, zero, -x]), jnp.stack([zero, -one, -y]), jnp.stack([zero, zero, -one])])
+    l_vw = jnp.stack(
+        [jnp.stack([x * y, -(1 + x * x), y]), jnp.stack([1 + y * y, -x * y, -x]), jnp.stack([-y, x, zero])]
+    )
+    # for unit gain: ω = −θu, v = −L_v⁻¹ (e_v − L_vω θu); _servo multiplies by −λ
+    unit = jnp.concatenate([theta_u, l_v_inv @ (e_v - l_vw @ theta_u)])
+    # a depth ratio ≤ 0 is a failed triangulation: a non-finite twist, which the loop ends as DEGENERATE
+    ok = rho > 0
+    return _servo(gains, err, jnp.where(ok, unit, jnp.full_like(unit, jnp.nan)))
 
 
 # --------------------------------------------------------------------------- registry
@@ -143,6 +509,14 @@ def ibvs_control(gains: IBVSGains, ctx: Context, current: Measurement, est: Esti
 
 def _pose_gamma_bound(gains: Gains, a_true, a_est, r_tilde, t_tilde, points_goal) -> jax.Array:
     return stability.gamma_bound(a_true, a_est, r_tilde, t_tilde, points_goal, gains.k_omega, gains.k_v)
+
+
+def _never(gains) -> bool:
+    return False
+
+
+def _ibvs_reads_truth(gains: IBVSGains) -> bool:
+    return gains.depth == "true"
 
 
 class Law(NamedTuple):
@@ -154,16 +528,35 @@ class Law(NamedTuple):
       default_gains: ``default_gains(dtype) -> gains``.
       gamma_bound: optional ``(gains, a_true, a_est, r_tilde, t_tilde, points_goal) -> ()``, the
         eq 14 bound on γ for this law; None where the law has no such theory (NaN in sweeps).
+      needs_estimate: the law reads ``est``; False: the loop runs no pose estimator (and checks
+        no estimator requirement against the target) and passes :func:`no_estimate`.
+      stop: the law's stop rule ``stop(gains, ctx, current, est, thresholds) -> (converged,
+        residual)`` (:func:`stop_pose` or :func:`stop_feature`); ``residual`` (px) is the loop's
+        ``d_final``.
+      reads_truth: ``reads_truth(gains) -> bool`` (static): the loop then hands the law the true
+        relative pose in ``ctx.truth`` (analysis options only, e.g. IBVS's ``depth: true``).
     """
 
     command: Callable[[Any, Context, Measurement, Estimate], jax.Array]
     gains_type: type
     default_gains: Callable[..., Any]
     gamma_bound: Callable[..., jax.Array] | None = None
+    needs_estimate: bool = True
+    stop: Callable[..., tuple[jax.Array, jax.Array]] = stop_pose
+    reads_truth: Callable[[Any], bool] = _never
 
 
 #: Name → law. A new law is one function of the signature above plus one line here.
 LAWS: dict[str, Law] = {
     "taylor_ostrowski": Law(pose_control, Gains, Gains.default, _pose_gamma_bound),
-    "ibvs": Law(ibvs_control, IBVSGains, IBVSGains.default),
+    "ibvs": Law(
+        ibvs_control,
+        IBVSGains,
+        IBVSGains.default,
+        needs_estimate=False,
+        stop=stop_feature,
+        reads_truth=_ibvs_reads_truth,
+    ),
+    "pbvs": Law(pbvs_control, PBVSGains, PBVSGains.default),
+    "vs_2_5d": Law(vs_2_5d_control, VS25DGains, VS25DGains.default, stop=stop_feature),
 }

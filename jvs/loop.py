@@ -89,6 +89,9 @@ class LoopConfig:
         ``max(stop_d_px, k · 2√N · σ̂)``, with σ̂ the pixel noise estimated from the goal image's
         line fits (:func:`jvs.epipolar.edge_noise_px`) and ``2√N σ̂`` d(T)'s noise floor for N
         corners noisy in both images. 0 (default) is the paper's fixed threshold.
+      stop_feature_px: the feature-error rule of image-based laws (``control.LAWS[law].stop`` is
+        :func:`jvs.control.stop_feature`): stop when ‖s − s*‖ (stacked corners, px) drops below
+        this. The law declares which rule it uses (``stop_d_px``/``stop_theta_deg`` or this).
       gamma: weight of ‖T‖² in the Lyapunov function (1/m²), for the metrics.
       keep_trajectory: also return per-step arrays.
       oracle_noise: perturbation (rad) of the oracle estimator.
@@ -105,6 +108,7 @@ class LoopConfig:
     stop_d_px: float = 1.0
     stop_theta_deg: float = 0.5
     stop_noise_factor: float = 0.0
+    stop_feature_px: float = 1.0
     gamma: float = 1.0
     keep_trajectory: bool = False
     oracle_noise: float = 0.0
@@ -124,6 +128,7 @@ class LoopConfig:
             ("stop_d_px", self.stop_d_px >= 0, "≥ 0"),
             ("stop_theta_deg", 0 <= self.stop_theta_deg <= 180, "in [0, 180]"),
             ("stop_noise_factor", self.stop_noise_factor >= 0, "≥ 0"),
+            ("stop_feature_px", self.stop_feature_px >= 0, "≥ 0"),
             ("gamma", self.gamma >= 0, "≥ 0"),
             ("oracle_noise", self.oracle_noise >= 0, "≥ 0"),
         )
@@ -299,19 +304,25 @@ def step(plant: Plant, scene: Scene, trial: Trial, cfg: LoopConfig, prep: Prepar
     with jax.named_scope("observe"):
         meas = observe(scene, cam_pose, prep.samples, k_img, trial.noise_px, state.last_corners, cfg.samples_per_edge)
     ctx = prep.ctx
-    if estimator.reads_truth:  # analysis-only estimators (the oracle) are handed the true pose
+    if estimator.reads_truth or law.reads_truth(trial.gains):  # analysis only: handed the true pose
         noise = jnp.asarray(cfg.oracle_noise, prep.samples.dtype)
         ctx = dataclasses.replace(
             ctx, truth=epipolar.Truth(scene.goal_camera.inverse().compose(cam_pose), scene.camera.a, noise)
         )
-    with jax.named_scope("estimate"):
-        est = estimator.estimate(ctx, meas, k_est)
+    if law.needs_estimate:  # a law that needs no pose estimate (IBVS) runs none
+        with jax.named_scope("estimate"):
+            est = estimator.estimate(ctx, meas, k_est)
+    else:
+        est = control.no_estimate(prep.samples.dtype)
     with jax.named_scope("control"):
         twist = law.command(trial.gains, ctx, meas, est)
     twist_ok = jnp.all(jnp.isfinite(twist))
     twist = jnp.where(twist_ok, twist, jnp.zeros_like(twist))
 
-    converged = (est.d < prep.stop_d) & (est.theta <= prep.stop_theta)
+    thresholds = control.StopThresholds(
+        prep.stop_d, prep.stop_theta, jnp.asarray(cfg.stop_feature_px, prep.samples.dtype)
+    )
+    converged, residual = law.stop(trial.gains, ctx, meas, est, thresholds)  # the law's own rule
     code = jnp.where(
         ~meas.valid,
         Outcome.FEATURE_LOST,
@@ -339,7 +350,7 @@ def step(plant: Plant, scene: Scene, trial: Trial, cfg: LoopConfig, prep: Prepar
         steps=state.steps + moving.astype(jnp.int32),
         lyap_rate_max=jnp.where(keep, jnp.maximum(state.lyap_rate_max, rate), state.lyap_rate_max),
         lyap_rate_min=jnp.where(keep, jnp.minimum(state.lyap_rate_min, rate), state.lyap_rate_min),
-        d_last=jnp.where(done, state.d_last, est.d),
+        d_last=jnp.where(done, state.d_last, residual),
         last_corners=None if state.last_corners is None else jnp.where(done, state.last_corners, meas.corners),
     )
     out = None
@@ -348,7 +359,7 @@ def step(plant: Plant, scene: Scene, trial: Trial, cfg: LoopConfig, prep: Prepar
             tool_rot=tool.rot,
             tool_trans=tool.trans,
             corners=meas.corners,
-            d=est.d,
+            d=residual,
             theta_est=est.theta,
             twist=twist,
             lyapunov=lyap_now,
@@ -404,6 +415,8 @@ def check_compatible(scene: Scene, trial: Trial, cfg: LoopConfig) -> None:
             f"law {cfg.law!r} needs trial.gains of type {law.gains_type.__name__}, got {type(trial.gains).__name__}"
         )
     est = epipolar.ESTIMATORS[cfg.estimator]
+    if not law.needs_estimate:  # the loop runs no estimator for this law: nothing to require
+        return
     if est.needs_lines and not scene.target.lines_by_direction:
         raise ValueError(f"estimator {cfg.estimator!r} needs a target with line directions (lines_by_direction)")
     n = scene.target.corners.shape[0]

@@ -1,4 +1,5 @@
-"""Feature sets: the paper-like target of black rectangles, and random point clouds.
+"""Feature sets as data: the paper-like target of black rectangles, a square, random clouds, any
+given points.
 
 A :class:`Target` lives in the *world* (target) frame. Its corners are the tracked point features
 (used for F and for d(T)); its edges are straight lines whose image is sampled and fitted, and
@@ -7,6 +8,10 @@ edges sharing a 3-D direction meet at that direction's vanishing point (used for
 H∞ needs at least four vanishing-point correspondences with no three collinear in the image, i.e.
 four line directions with no three coplanar: rectangles on a single plane give only two
 directions, so the default target puts rectangles on two planes with different edge directions.
+
+A target need not serve every estimator: :func:`square` (4 coplanar corners, RVC3's IBVS case)
+and :func:`points` (any (N, 3) points, e.g. :func:`random_cloud` or a YAML list) suit laws that
+need no pose estimate (IBVS); :func:`check_for_estimator` says what a given estimator requires.
 """
 
 from __future__ import annotations
@@ -44,6 +49,8 @@ class Target:
           (E, S, 3) world points, S = ``samples_per_edge`` ≥ 2.
         """
         s = jnp.linspace(0.0, 1.0, samples_per_edge, dtype=self.corners.dtype)
+        if not self.edges:  # a point target: no edges, no samples
+            return jnp.zeros((0, samples_per_edge, 3), self.corners.dtype)
         edges = np.asarray(self.edges)
         p0 = self.corners[edges[:, 0]]
         p1 = self.corners[edges[:, 1]]
@@ -176,3 +183,86 @@ def point_cloud(key: jax.Array, n: int, center, half_extent, dtype=jnp.float32) 
     center = jnp.asarray(center, dtype)
     half = jnp.asarray(half_extent, dtype)
     return center + half * jax.random.uniform(key, (n, 3), dtype, -1.0, 1.0)
+
+
+def points(corners, dtype=jnp.float32) -> Target:
+    """A target of bare points (no edges, no line directions): for laws that need no pose
+    estimate, or the essential estimator (≥ 8 points not all coplanar).
+
+    Args:
+      corners: (N, 3) points, world frame (metres), N ≥ 3, finite.
+
+    Raises:
+      ValueError: not an (N, 3) array of finite numbers with N ≥ 3.
+    """
+    try:
+        arr = np.asarray(corners, np.float64)
+    except (TypeError, ValueError):
+        raise ValueError(f"target points must be an (N, 3) list of numbers, got {corners!r}") from None
+    if arr.ndim != 2 or arr.shape[1] != 3 or arr.shape[0] < 3:
+        raise ValueError(f"target points must be an (N, 3) array with N ≥ 3, got shape {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError("target points contain NaN or inf")
+    return Target(corners=jnp.asarray(arr, dtype), directions=jnp.zeros((0, 3), dtype), edges=(), lines_by_direction=())
+
+
+def square(side: float = 0.5, center=(0.0, 0.0, 0.0), dtype=jnp.float32) -> Target:
+    """Four corners of a square in the plane z = center[2] (edges along x and y), RVC3's IBVS
+    target (``mkgrid(2, side)``): corners in the order (−,−), (−,+), (+,+), (+,−) of (x, y).
+
+    Its four edges give two line directions, fewer than H∞ needs: it serves laws that need no
+    pose estimate.
+    """
+    if not side > 0:
+        raise ValueError(f"side must be > 0, got {side!r}")
+    h = 0.5 * side
+    c = np.asarray(center, np.float64)
+    corners = c + np.array([[-h, -h, 0.0], [-h, h, 0.0], [h, h, 0.0], [h, -h, 0.0]])
+    edges = ((0, 1), (1, 2), (2, 3), (3, 0))
+    return Target(
+        corners=jnp.asarray(corners, dtype),
+        directions=jnp.asarray(np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0]]), dtype),
+        edges=edges,
+        lines_by_direction=((0, 2), (1, 3)),
+    )
+
+
+def random_cloud(seed: int, n: int, center=(0.0, 0.0, 0.0), half_extent=(0.15, 0.1, 0.05), dtype=jnp.float32):
+    """A :func:`points` target of ``n`` uniform random points in ``center ± half_extent``."""
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
+    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 3:
+        raise ValueError(f"n must be an integer ≥ 3, got {n!r}")
+    pts = point_cloud(jax.random.PRNGKey(int(seed)), int(n), center, half_extent, jnp.float32)
+    return points(np.asarray(pts), dtype)
+
+
+def check_for_estimator(target: Target, name: str, needs_lines: bool, min_points: int) -> None:
+    """Refuse a target that the estimator ``name`` cannot work from, saying what it needs.
+
+    Args:
+      target: the target.
+      name: the estimator's name (for the message).
+      needs_lines, min_points: its declared needs (:class:`jvs.epipolar.Estimator`).
+
+    Raises:
+      ValueError: too few corners, corners coplanar (F is then not determined), or no line
+        structure (or degenerate lines) where vanishing points are needed.
+    """
+    corners = np.asarray(target.corners, np.float64)
+    if corners.shape[0] < min_points:
+        raise ValueError(
+            f"estimator {name!r} needs at least {min_points} target corners (the eight-point F), "
+            f"got {corners.shape[0]}; use a law that needs no pose estimate (e.g. ibvs) or more points"
+        )
+    if min_points >= 8:
+        sv = np.linalg.svd(corners - corners.mean(axis=0), compute_uv=False)
+        if sv[-1] < 1e-3 * sv[0]:
+            raise ValueError(
+                f"estimator {name!r}: the target corners are coplanar, so the fundamental matrix is not "
+                "determined by them; use non-coplanar points or a law that needs no pose estimate"
+            )
+    if needs_lines:
+        if not target.lines_by_direction:
+            raise ValueError(f"estimator {name!r} needs a target with line directions (vanishing points)")
+        check_target(target)

@@ -73,7 +73,7 @@ def test_config_builds_ibvs_and_validates():
     with pytest.raises(cfgmod.ConfigError, match="control.interaction|control:.*interaction"):
         cfgmod.from_dict({"loop": {"law": "ibvs"}, "control": {"interaction": "average"}})
     with pytest.raises(cfgmod.ConfigError, match="loop.law"):
-        cfgmod.from_dict({"loop": {"law": "pbvs"}})
+        cfgmod.from_dict({"loop": {"law": "visual_magic"}})
     with pytest.raises(cfgmod.ConfigError, match="control.k_omega.*unknown gain of law 'ibvs'"):
         cfgmod.from_dict({"loop": {"law": "ibvs"}, "control": {"k_omega": 1.0}})
     with pytest.raises(ValueError, match="law 'taylor_ostrowski' needs trial.gains of type Gains"):
@@ -85,4 +85,6 @@ def test_config_builds_ibvs_and_validates():
             loop.LoopConfig(max_steps=2),
         )
     with pytest.raises(ValueError, match="interaction"):
-        control.IBVSGains(jnp.asarray(1.0), jnp.asarray(0.5), "average")
+        dataclasses.replace(control.IBVSGains.default(), interaction="average")
+    with pytest.raises(ValueError, match="depth"):
+        dataclasses.replace(control.IBVSGains.default(), depth="estimated")
