@@ -224,7 +224,7 @@ def _mem_mib(f, *args) -> str:
         return f"n/a ({type(exc).__name__})"
 
 
-def speed_table(n: int) -> str:
+def speed_table(n: int, batches=(1, 8)) -> str:
     scene = loop.default_scene(dtype=jnp.float32)
     target = scene.target
     edges = np.asarray(target.edges)
@@ -256,19 +256,21 @@ def speed_table(n: int) -> str:
             ("track(render_image)", rend_track),
             ("observe_image (profiles' pixels only)", observe),
         ):
-            for batch in (1, 8):
+            for batch in batches:
                 if batch == 1:
                     f = jax.jit(fn)
                     args = (pose, key)
                 else:
                     f = jax.jit(jax.vmap(fn))
-                    args = (pose_b, jax.random.split(key, batch))
+                    # the 8 distinct poses, repeated to the batch size (every image is still rendered)
+                    pb = jax.tree.map(lambda x, batch=batch: jnp.resize(x, (batch,) + x.shape[1:]), pose_b)
+                    args = (pb, jax.random.split(key, batch))
                 sec = _time(f, *args, n=n) / batch
-                rows.append(f"| {name} | {label} | {batch} | {1e3 * sec:.1f} | {_mem_mib(f, *args)} |")
+                rows.append(f"| {name} | {label} | {batch} | {1e3 * sec:.3g} | {_mem_mib(f, *args)} |")
                 print(rows[-1], flush=True)
     head = (
         f"640 × 480, float32, 6 rectangles (24 edges), PSF σ = 1 px, {S} samples per edge; JAX {jax.__version__}"
-        f" on {jax.default_backend()} ({platform.machine()}); mean of {n} calls after compilation; load average"
+        f" on {jax.default_backend()} ({jax.devices()[0].device_kind}; {platform.machine()}); mean of {n} calls after compilation; load average"
         f" {os.getloadavg()[0]:.1f} at the end (the machine is shared: times are upper bounds)."
     )
     return "\n".join(
@@ -324,6 +326,7 @@ def main(argv=None):
     c.add_argument("--seed", type=int, default=0)
     s = sub.add_parser("speed")
     s.add_argument("--n", type=int, default=10)
+    s.add_argument("--batches", type=int, nargs="+", default=[1, 8], help="vmapped batch sizes")
     args = p.parse_args(argv)
     if args.cmd == "errors":
         if args.reps < 2:
@@ -332,7 +335,7 @@ def main(argv=None):
     elif args.cmd == "capture":
         print("\n" + capture_table(args.trials, args.seed))
     else:
-        print("\n" + speed_table(args.n))
+        print("\n" + speed_table(args.n, tuple(args.batches)))
 
 
 if __name__ == "__main__":

@@ -1,0 +1,340 @@
+"""Image mode in the closed loop (issue 16, points 4(b) and 4(c)): d(T)'s floor, the paper's three
+sets, and a map over lens distortion k1.
+
+    python experiments/image_closed_loop.py floor --reps 64
+    python experiments/image_closed_loop.py cost --trials 4 --steps 20
+    python experiments/image_closed_loop.py sets --trials 200 --out /tmp/sets
+    python experiments/image_closed_loop.py lens --trials 64 --out /tmp/lens
+
+``floor``: at the goal pose (the current camera *is* the goal camera, T = 0, R = I), the
+estimator's d(T) and θ̂ from independent images, image mode (PSF 1 px, photometric noise 1 % and
+3 %, 8 bits) against the ideal model at the tracker's matched σ. This is where a fixed stop
+threshold must sit: d(T) never falls below its value at the goal.
+
+``cost``: wall time per control step and trial of the paper's settings (32 samples per edge,
+arm plant), image mode against ideal, vmapped over ``--trials``.
+
+``sets``: the paper's three calibration sets (:mod:`jvs.paper`) on the pure-JAX Puma arm with the
+paper's settings (32 samples per edge, stop when d(T) < 15 px, no θ condition, at most 600 steps
+of 40 ms) in image mode (PSF 1 px, photometric noise ``--noise``, 8 bits) and in ideal mode at
+the σ that matches image mode's corners (σ_c) and its edge points (σ_e), same starts.
+
+``lens``: the same loop on set 1's calibration, image mode with radial distortion k1 (the true
+camera's; the controller knows nothing of it, and Theorem 1 does not cover it) over ``--k1``;
+outcome counts, final errors at the tool, and the distance at which it stops.
+
+Every command prints markdown with the machine and the command line; ``--out`` also writes the
+per-trial arrays (npz).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import os
+import platform
+import sys
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jvs import config as cfgmod
+from jvs import epipolar, lie, loop, outcomes, paper, render
+
+PSF = 1.0
+#: Tracker σ (px) per 1 % of photometric noise at PSF 1 px, 8 bits (docs/images.md, errors table,
+#: 8 samples per edge): corners 0.0346, edge points 0.0246; linear in the noise.
+SIGMA_CORNER_PER_PCT = 0.0346
+SIGMA_EDGE_PER_PCT = 0.0246
+
+
+def machine() -> str:
+    dev = jax.devices()[0]
+    kind = getattr(dev, "device_kind", dev.platform)
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
+    return (
+        f"JAX {jax.__version__} on {dev.platform} ({kind}; {platform.machine()}, {os.cpu_count()} CPUs), "
+        f"float32, load average {load:.1f}"
+    )
+
+
+def header(args) -> str:
+    return "```\npython experiments/image_closed_loop.py " + " ".join(sys.argv[1:]) + "\n```\n\n" + machine() + "\n\n"
+
+
+def setup_for(
+    mode: str, noise: float, k1: float | None = None, samples: int = paper.SAMPLES_PER_EDGE, max_steps: int = 600
+):
+    """Arm plant, default scene, the paper's loop settings; image or ideal camera."""
+    data = dict(
+        plant=dict(kind="arm"),
+        loop=dict(
+            samples_per_edge=samples,
+            stop_d_px=paper.STOP_D_PX,
+            stop_theta_deg=180.0,
+            max_steps=max_steps,
+            early_exit=True,
+        ),
+        camera=dict(mode=mode, psf_sigma_px=PSF, photometric_noise=noise, quantize=True),
+    )
+    setup = cfgmod.build(cfgmod.from_dict(data))
+    if k1 is not None:  # a Lens even at k1 = 0, so every k1 runs the same compiled graph
+        dt = setup.scene.camera.a.dtype
+        im = setup.scene.imaging
+        assert im is not None
+        lens = render.Lens.create(k1=k1, dtype=dt)
+        setup = dataclasses.replace(
+            setup,
+            scene=dataclasses.replace(
+                setup.scene, imaging=dataclasses.replace(im, render=dataclasses.replace(im.render, lens=lens))
+            ),
+        )
+    return setup
+
+
+def runner(setup):
+    plant, lcfg = setup.plant, setup.loop
+    return jax.jit(lambda scene, trials: loop.run_batch(plant, scene, trials, lcfg))
+
+
+def summarize(res: loop.Result) -> dict:
+    codes = np.asarray(res.outcome)
+    conv = codes == outcomes.CONVERGED
+    rot, tr = np.asarray(res.rot_err_deg, np.float64), np.asarray(res.trans_err_mm, np.float64)
+    steps = np.asarray(res.steps)
+    f = lambda x, fn: float(fn(x)) if x.size else float("nan")  # noqa: E731
+    return dict(
+        n=int(codes.size),
+        outcomes={outcomes.NAMES[int(c)]: int((codes == c).sum()) for c in np.unique(codes)},
+        converged=float(conv.mean()),
+        mean_rot=f(rot[conv], np.mean),
+        median_rot=f(rot[conv], np.median),
+        p90_rot=f(rot[conv], lambda x: np.quantile(x, 0.9)),
+        mean_trans=f(tr[conv], np.mean),
+        median_trans=f(tr[conv], np.median),
+        p90_trans=f(tr[conv], lambda x: np.quantile(x, 0.9)),
+        median_steps=f(steps[conv], np.median),
+    )
+
+
+def arrays(res: loop.Result) -> dict:
+    return {k: np.asarray(getattr(res, k)) for k in ("outcome", "steps", "rot_err_deg", "trans_err_mm", "d_final")}
+
+
+# --------------------------------------------------------------------------- floor
+
+
+def cmd_floor(args) -> str:
+    """d(T) and θ̂ at the goal pose from independent images."""
+    out = [header(args)]
+    rows = []
+    a_est = jnp.asarray(paper.A_SET1, jnp.float32)
+    for s_count in args.samples:
+        for label, mode, noise, sigma in [("image", "image", n, None) for n in args.noise] + [
+            (f"ideal σ={s:.3f}", "ideal", 0.0, s) for s in args.sigmas
+        ]:
+            setup = setup_for(mode, noise, samples=s_count)
+            scene = setup.scene
+            samples = scene.target.edge_samples(s_count)
+            det = loop.detect(scene, scene.goal_camera)
+
+            def one(key, scene=scene, samples=samples, det=det, sigma=sigma):
+                k1, k2 = jax.random.split(key)
+                npx = jnp.float32(sigma or 0.0)
+                goal = loop.observe(scene, scene.goal_camera, samples, k1, npx, det, s_count)
+                cur = loop.observe(scene, scene.goal_camera, samples, k2, npx, det, s_count)
+                ctx = epipolar.make_context(a_est, goal, scene.target.lines_by_direction)
+                est = epipolar.ESTIMATORS["vanishing"].estimate(ctx, cur, k2)
+                return est.d, est.theta, cur.valid
+
+            fn = jax.jit(jax.vmap(lie.full_precision(one)))
+            d, th, ok = (np.asarray(x) for x in fn(jax.random.split(jax.random.PRNGKey(args.seed), args.reps)))
+            th = np.rad2deg(th)
+            rows.append(
+                f"| {s_count} | {label if mode == 'ideal' else f'image, noise {noise:g}'} | {ok.mean():.2f} | "
+                f"{np.median(d):.2f} | {np.quantile(d, 0.9):.2f} | {d.max():.2f} | "
+                f"{np.median(th):.3f} | {np.quantile(th, 0.9):.3f} |"
+            )
+            print(rows[-1], file=sys.stderr, flush=True)
+    out.append(
+        f"Goal pose, A_est of set 1, vanishing estimator, {args.reps} independent (goal, current) image "
+        f"pairs per row; image mode PSF {PSF} px, 8 bits.\n\n"
+        "| samples per edge | camera | valid | d(T) median (px) | d p90 | d max | θ̂ median (°) | θ̂ p90 |\n"
+        "|---|---|---|---|---|---|---|---|\n" + "\n".join(rows) + "\n"
+    )
+    return "".join(out)
+
+
+# --------------------------------------------------------------------------- cost
+
+
+def cmd_cost(args) -> str:
+    out = [header(args)]
+    rows = []
+    gains = setup_for("ideal", 0.0).gains
+    trials = paper.trials_for(paper.SETS[0], args.trials, 11, gains, 0.1)
+    for label, mode in (("ideal", "ideal"), ("image", "image")):
+        setup = setup_for(mode, args.noise)
+        lcfg = dataclasses.replace(setup.loop, max_steps=args.steps, stop_d_px=0.0, early_exit=False)
+        plant = setup.plant
+        fn = jax.jit(lambda scene, tr, plant=plant, lcfg=lcfg: loop.run_batch(plant, scene, tr, lcfg))
+        t0 = time.perf_counter()
+        jax.block_until_ready(fn(setup.scene, trials))
+        t_first = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        jax.block_until_ready(fn(setup.scene, trials))
+        t = time.perf_counter() - t0
+        per = 1e3 * t / (args.steps * args.trials)
+        rows.append(f"| {label} | {args.trials} | {args.steps} | {t_first:.1f} | {t:.2f} | {per:.2f} |")
+        print(rows[-1], file=sys.stderr, flush=True)
+    out.append(
+        f"Paper settings ({paper.SAMPLES_PER_EDGE} samples per edge, arm plant), no stop rule; image mode "
+        f"PSF {PSF} px, noise {args.noise}, 8 bits.\n\n"
+        "| camera | trials (vmap) | steps | first call incl. compile (s) | second call (s) | ms per step and trial |\n"
+        "|---|---|---|---|---|---|\n" + "\n".join(rows) + "\n"
+    )
+    return "".join(out)
+
+
+# --------------------------------------------------------------------------- sets
+
+
+def _fmt(s: dict) -> str:
+    oc = ", ".join(f"{k} {v}" for k, v in s["outcomes"].items())
+    return (
+        f"{s['converged']:.3f} | {s['mean_rot']:.2f} / {s['mean_trans']:.1f} | "
+        f"{s['median_rot']:.2f} / {s['median_trans']:.1f} | {s['p90_rot']:.2f} / {s['p90_trans']:.1f} | "
+        f"{s['median_steps']:.0f} | {oc}"
+    )
+
+
+def cmd_sets(args) -> str:
+    out = [header(args)]
+    sig_c = SIGMA_CORNER_PER_PCT * 100 * args.noise
+    sig_e = SIGMA_EDGE_PER_PCT * 100 * args.noise
+    cams = [("image", "image", None)] + [(f"ideal σ={s:.3f}", "ideal", s) for s in (sig_c, sig_e)]
+    setups = {label: setup_for(mode, args.noise, max_steps=args.max_steps) for label, mode, _ in cams}
+    gains = setups["image"].gains
+    rows, npz = [], {}
+    fns = {}  # one compiled loop per camera mode: the ideal rows differ only in the trials' σ
+    for label, mode, sigma in cams:
+        setup = setups[label]
+        fn = fns.setdefault(mode, runner(setup))
+        for i, ts in enumerate(paper.SETS):
+            trials = paper.trials_for(ts, args.trials, 1000 + 2 * i, gains, float(sigma or 0.0))
+            if i == 0:
+                cfgmod.check_reachable(setup, trials)
+            t0 = time.perf_counter()
+            res = jax.block_until_ready(fn(setup.scene, trials))
+            dt = time.perf_counter() - t0
+            s = summarize(res)
+            ran = int(np.asarray(res.steps).max())
+            rows.append(f"| {ts.name} | {label} | {s['n']} | " + _fmt(s) + f" | {dt:.1f} | {ran} |")
+            print(rows[-1], file=sys.stderr, flush=True)
+            for k, v in arrays(res).items():
+                npz[f"set{i + 1}_{label.split()[0]}{'' if sigma is None else f'_{sigma:.3f}'}_{k}"] = v
+    if args.out:
+        os.makedirs(args.out, exist_ok=True)
+        np.savez(os.path.join(args.out, "sets.npz"), **npz)
+    out.append(
+        f"Pure-JAX Puma arm, the paper's settings: {paper.SAMPLES_PER_EDGE} samples per edge, stop when "
+        f"d(T) < {paper.STOP_D_PX} px (no θ condition), at most {args.max_steps} steps of 40 ms, starts 3–10° / "
+        f"20–60 mm (the same starts in every row of a set). Image mode: PSF {PSF} px, photometric noise "
+        f"{args.noise} of full scale, 8 bits; ideal mode at the matched σ of the tracker's corners "
+        f"({sig_c:.3f} px) and of its edge points ({sig_e:.3f} px). Errors at the tool, of the "
+        "converged trials.\n\n"
+        "| set | camera | n | converged | mean (° / mm) | median (° / mm) | p90 (° / mm) | median steps | "
+        "outcomes | wall (s, incl. compile on a camera's first row) | loop steps run |\n"
+        "|---|---|---|---|---|---|---|---|---|---|---|\n" + "\n".join(rows) + "\n"
+    )
+    return "".join(out)
+
+
+# --------------------------------------------------------------------------- lens
+
+
+def cmd_lens(args) -> str:
+    out = [header(args)]
+    setup = setup_for("image", args.noise, k1=0.0, max_steps=args.max_steps)
+    fn = runner(setup)
+    ts = paper.SETS[0]
+    trials = paper.trials_for(ts, args.trials, 3000, setup.gains, 0.0)
+    cfgmod.check_reachable(setup, trials)
+    rows, npz = [], {}
+    for k1 in args.k1:
+        im = setup.scene.imaging
+        assert im is not None
+        lens = render.Lens.create(k1=k1, dtype=jnp.float32)
+        scene = dataclasses.replace(
+            setup.scene, imaging=dataclasses.replace(im, render=dataclasses.replace(im.render, lens=lens))
+        )
+        # How far the distortion moves the goal image's corners (px), largest over the target.
+        ideal_px, _ = render.project(scene.camera, scene.goal_camera, scene.target.corners)
+        dist_px, _ = render.project(scene.camera, scene.goal_camera, scene.target.corners, lens)
+        shift = float(jnp.max(jnp.linalg.norm(dist_px - ideal_px, axis=-1)))
+        t0 = time.perf_counter()
+        res = jax.block_until_ready(fn(scene, trials))
+        dt = time.perf_counter() - t0
+        s = summarize(res)
+        d_fin = np.asarray(res.d_final)[np.asarray(res.outcome) == outcomes.CONVERGED]
+        rows.append(
+            f"| {k1:+.3f} | {shift:.1f} | {s['n']} | "
+            + _fmt(s)
+            + f" | {np.median(d_fin) if d_fin.size else float('nan'):.1f} | {dt:.1f} | {int(np.asarray(res.steps).max())} |"
+        )
+        print(rows[-1], file=sys.stderr, flush=True)
+        for k, v in arrays(res).items():
+            npz[f"k1_{k1:+.3f}_{k}"] = v
+    if args.out:
+        os.makedirs(args.out, exist_ok=True)
+        np.savez(os.path.join(args.out, "lens.npz"), **npz)
+    out.append(
+        f"Set 1 (A_est f = 100, c = (220, 340)), pure-JAX Puma arm, the paper's settings "
+        f"({paper.SAMPLES_PER_EDGE} samples per edge, stop when d(T) < {paper.STOP_D_PX} px, at most "
+        f"{args.max_steps} steps), the same {args.trials} starts in every row; image mode PSF {PSF} px, photometric noise "
+        f"{args.noise}, 8 bits, radial distortion k1 of the true camera (k2 = p1 = p2 = 0). *goal shift*: "
+        "the largest displacement of a goal-image corner by the distortion. Errors at the tool, of the "
+        "converged trials.\n\n"
+        "| k1 | goal shift (px) | n | converged | mean (° / mm) | median (° / mm) | p90 (° / mm) | median steps | "
+        "outcomes | median final d(T) (px) | wall (s, the first incl. compile) | loop steps run |\n"
+        "|---|---|---|---|---|---|---|---|---|---|---|---|\n" + "\n".join(rows) + "\n"
+    )
+    return "".join(out)
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    sub = p.add_subparsers(dest="cmd", required=True)
+    f = sub.add_parser("floor")
+    f.add_argument("--reps", type=int, default=64)
+    f.add_argument("--samples", type=int, nargs="+", default=[8, 32])
+    f.add_argument("--noise", type=float, nargs="+", default=[0.01, 0.03])
+    f.add_argument("--sigmas", type=float, nargs="+", default=[0.035, 0.1])
+    f.add_argument("--seed", type=int, default=5)
+    c = sub.add_parser("cost")
+    c.add_argument("--trials", type=int, default=4)
+    c.add_argument("--steps", type=int, default=20)
+    c.add_argument("--noise", type=float, default=0.03)
+    s = sub.add_parser("sets")
+    s.add_argument("--trials", type=int, default=200)
+    s.add_argument("--noise", type=float, default=0.03)
+    s.add_argument("--out", default="")
+    s.add_argument("--max-steps", type=int, default=600)
+    le = sub.add_parser("lens")
+    le.add_argument("--trials", type=int, default=64)
+    le.add_argument("--noise", type=float, default=0.03)
+    le.add_argument(
+        "--k1", type=float, nargs="+", default=[-0.5, -0.3, -0.2, -0.1, -0.05, 0.0, 0.05, 0.1, 0.2, 0.3, 0.5]
+    )
+    le.add_argument("--out", default="")
+    le.add_argument("--max-steps", type=int, default=600)
+    args = p.parse_args(argv)
+    text = dict(floor=cmd_floor, cost=cmd_cost, sets=cmd_sets, lens=cmd_lens)[args.cmd](args)
+    print(text, flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
