@@ -10,8 +10,8 @@ projection.
 MuJoCo's image is formed the way :func:`jvs.render.render_reference` forms one: rendered at
 ``supersample`` × the resolution, averaged over each pixel's ``supersample²`` block (the pixel
 box), then blurred by ``scipy.ndimage.gaussian_filter`` with the PSF σ. Flat shading: headlight
-and lights off, every material emissive (colour = emission × rgba), so the levels are the
-``black``/``white`` intensities up to MuJoCo's 8-bit output.
+and lights off, every material emissive; MuJoCo's two flat 8-bit levels are then mapped linearly
+to ``black``/``white`` (:func:`mujoco_image`).
 
 MuJoCo renders in a **subprocess** (``python experiments/image_mujoco.py _render …``) with
 ``MUJOCO_GL`` set there: the backend is fixed when MuJoCo first makes a GL context, so a process
@@ -176,7 +176,8 @@ def render_mujoco(xml: str, width: int, height: int, backend: str, timeout_s: fl
             timeout=timeout_s,
         )
         if proc.returncode != 0 or not os.path.exists(out):
-            tail = "\n".join((proc.stderr or "").strip().splitlines()[-3:])
+            lines = (proc.stderr or "").strip().splitlines()
+            tail = lines[-1] if lines else "no output"
             raise RuntimeError(f"MUJOCO_GL={backend}: rendering failed (rc {proc.returncode}): {tail}")
         with open(out + ".json") as f:
             info = json.load(f)
@@ -236,7 +237,16 @@ def mujoco_image(camera, cam_pose, target, backend: str, *, psf_sigma_px=1.0, su
         white=white,
     )
     rgb, info = render_mujoco(xml, ss * w, ss * h, backend)
-    grey = rgb.astype(np.float64).mean(axis=-1) / 255.0
+    grey = rgb.astype(np.float64).mean(axis=-1)
+    # MuJoCo's levels are not the materials' rgba (measured 33 and 255 of 255 for 0.1 and 0.9:
+    # the GL ambient term is added to the emission and white saturates). Map its two flat levels,
+    # the commonest values on either side of mid-grey, linearly to black and white; this is a
+    # photometric calibration only, linear in the coverage, so no edge moves.
+    vals, counts = np.unique(grey, return_counts=True)
+    lo = vals[vals < 127.5][np.argmax(counts[vals < 127.5])]
+    hi = vals[vals >= 127.5][np.argmax(counts[vals >= 127.5])]
+    info = dict(info, levels=(float(lo), float(hi)))
+    grey = black + (white - black) * (grey - lo) / (hi - lo)
     img = grey.reshape(h, ss, w, ss).mean(axis=(1, 3))
     if psf_sigma_px > 0:
         img = gaussian_filter(img, psf_sigma_px, mode="reflect", truncate=5.0)
@@ -275,7 +285,8 @@ def compare(scene, pose_list, backend: str, *, psf_sigma_px=1.0, supersample=4, 
     Returns:
       dict of (P, N, 2) arrays ``truth``, ``jvs``, ``mujoco`` (tracked corners, px), (P,) bool
       ``valid_jvs``, ``valid_mujoco``, (P, E, S) ``edge_jvs``, ``edge_mujoco`` (signed distances of the
-      located edge points to the true edge lines, px), and the GL ``info``.
+      located edge points to the true edge lines, px), (P, H, W) ``img_jvs``, ``img_mujoco`` (the
+      images) and the GL ``info``.
     """
     import jax.numpy as jnp
 
@@ -286,7 +297,8 @@ def compare(scene, pose_list, backend: str, *, psf_sigma_px=1.0, supersample=4, 
     dt = scene.camera.a.dtype
     edges = np.asarray(target.edges)
     opts = render.RenderOptions.create(psf_sigma_px, dtype=dt)
-    res = {k: [] for k in ("truth", "jvs", "mujoco", "valid_jvs", "valid_mujoco", "edge_jvs", "edge_mujoco")}
+    keys = ("truth", "jvs", "mujoco", "valid_jvs", "valid_mujoco", "edge_jvs", "edge_mujoco", "img_jvs", "img_mujoco")
+    res = {k: [] for k in keys}
     info = {}
     rng = np.random.default_rng(11)
     for pose in pose_list:
@@ -298,6 +310,7 @@ def compare(scene, pose_list, backend: str, *, psf_sigma_px=1.0, supersample=4, 
             scene.camera, pose, target, backend, psf_sigma_px=psf_sigma_px, supersample=supersample
         )
         for name, img in (("jvs", img_jvs), ("mujoco", jnp.asarray(img_mj, dt))):
+            res[f"img_{name}"].append(np.asarray(img, np.float64))
             r = tracking.track_details(img, prev, target, samples_per_edge)
             res[name].append(np.asarray(r.measurement.corners, np.float64))
             res[f"valid_{name}"].append(bool(r.measurement.valid))
@@ -338,7 +351,7 @@ def cmd_compare(args) -> str:
     head = (
         "```\npython experiments/image_mujoco.py " + " ".join(sys.argv[1:]) + "\n```\n\n"
         f"MuJoCo {info.get('mujoco')} `mujoco.Renderer`, MUJOCO_GL={backend}, GL renderer "
-        f"{info.get('renderer')} ({info.get('version')}); rendered at {args.supersample}× "
+        f"{info.get('renderer')} ({info.get('version')}), flat levels {info.get('levels')} of 255 mapped to 0.1 / 0.9; rendered at {args.supersample}× "
         f"({args.supersample * 640} × {args.supersample * 480}, 4× MSAA), box-averaged to 640 × 480, PSF σ = "
         f"{args.psf} px (scipy); jvs: render.render_image, same PSF, noise-free, float64; both tracked by "
         "tracking.track_details from the same prediction (truth + 1 px Gaussian), 8 samples per edge. "

@@ -1,0 +1,74 @@
+"""jvs's renderer against MuJoCo's own (``mujoco.Renderer``, OpenGL): tracked corners agree.
+
+The MJCF scene, the image formation and the subprocess that renders are in
+``experiments/image_mujoco.py``; ``docs/images.md`` has the measured table. Skipped, with the
+reason, where MuJoCo is missing or no GL backend (EGL, OSMesa) can make a context.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "experiments"))
+
+import image_mujoco  # noqa: E402
+
+from jvs import loop, render  # noqa: E402
+
+#: Tracked corners of the two renderers' noise-free images (PSF 1 px) agree to this (px), per
+#: coordinate; measured: RMS 0.012, largest 0.067 over four poses (docs/images.md).
+CORNER_TOL_MAX_PX = 0.1
+CORNER_TOL_RMS_PX = 0.03
+
+
+@pytest.fixture(scope="module")
+def backend():
+    b, why = image_mujoco.gl_backend()
+    if b is None:
+        pytest.skip(f"no GL backend for mujoco.Renderer: {why}")
+    return b
+
+
+@pytest.fixture(scope="module")
+def scene():
+    return loop.default_scene(jnp.float64)
+
+
+def test_scene_xml_refuses_what_fovy_cannot_express(scene):
+    a = np.asarray(scene.camera.a).copy()
+    a[0, 0] += 10.0  # fx ≠ fy
+    with pytest.raises(ValueError, match="fx = fy"):
+        image_mujoco.scene_xml(
+            a, 640, 480, np.eye(3), np.zeros(3), np.asarray(scene.target.corners), render.quads(scene.target)
+        )
+
+
+@pytest.fixture(scope="module")
+def compared(scene, backend):
+    """Both renderers' images of the goal pose and of one displaced pose, and their tracks."""
+    return image_mujoco.compare(scene, image_mujoco.poses(scene, 1), backend)
+
+
+def test_mujoco_and_jvs_images_track_to_the_same_corners(compared):
+    r = compared
+    assert all(r["valid_jvs"]) and all(r["valid_mujoco"])
+    diff = r["jvs"] - r["mujoco"]
+    assert np.abs(diff).max() < CORNER_TOL_MAX_PX, np.abs(diff).max()
+    assert np.sqrt(np.mean(diff**2)) < CORNER_TOL_RMS_PX
+    # Both against the truth: MuJoCo's image is an independent rasterisation, not the closed form.
+    assert np.abs(r["mujoco"] - r["truth"]).max() < CORNER_TOL_MAX_PX
+    assert np.abs(r["jvs"] - r["truth"]).max() < 1e-3
+
+
+def test_mujoco_camera_convention_is_the_jvs_one(compared):
+    """A wrong axis flip or pixel offset would move MuJoCo's dark pixels off jvs's: the two
+    images agree pixel by pixel except within a pixel or two of the edges."""
+    img_mj, img_jvs = compared["img_mujoco"][1], compared["img_jvs"][1]
+    err = np.abs(img_mj - img_jvs)
+    assert np.quantile(err, 0.99) < 0.05, np.quantile(err, 0.99)
+    assert abs(img_mj.mean() - img_jvs.mean()) < 1e-3  # the same dark area
