@@ -409,74 +409,177 @@ def _reproduce_args(p):
 def _cmd_worst_case(args) -> int:
     import dataclasses as dc
 
+    import jax
+    import jax.numpy as jnp
+
     from jvs import plotting, worst_case
 
+    # the shortcut options are overrides of the worst_case section (the run folder records them)
+    for flag, key in (("starts", "starts"), ("iterations", "iterations"), ("learning_rate", "learning_rate")):
+        if getattr(args, flag) is not None:
+            args.overrides = [*args.overrides, f"worst_case.{key}={getattr(args, flag)}"]
+    if args.objective is not None:
+        args.overrides = [*args.overrides, f"worst_case.objective={args.objective}"]
+    if args.anywhere:
+        args.overrides = [*args.overrides, "worst_case.constraint=none"]
     cfg = _load(args, "worst-case")
     out = _prepare_out(cfg, "worst-case", args.force)
-    setup = cfgmod.build(cfg)
+    wc = cfg.worst_case
+    settings = wc.settings()
+    if wc.dtype == "auto":
+        dtype = worst_case.default_dtype(cfg.loop.max_steps)
+    else:
+        dtype = jnp.float64 if wc.dtype == "float64" else jnp.float32
+    if dtype == jnp.float64:
+        jax.config.update("jax_enable_x64", True)
+    setup = cfgmod.build(cfg, dtype)
     base = cfgmod.build_trial(cfg, setup)
-    # A fixed horizon makes the objective smooth: no stop rule.
-    lcfg = dc.replace(setup.loop, stop_d_px=0.0, stop_theta_deg=0.0, early_exit=False)
+    cfgmod.check_reachable(setup, base)
+    # A fixed horizon makes the objective smooth: the search rolls out without the stop rule.
+    lcfg = worst_case.search_loop_config(setup.loop)
     _say(
         "worst-case",
-        f"{args.starts} starts × {args.iterations} Adam steps through {lcfg.max_steps}-step rollouts "
+        f"{settings.n_starts} starts × {settings.iterations} iterations of {settings.objective} through "
+        f"{lcfg.max_steps}-step rollouts, {jnp.dtype(dtype).name}, constraint {settings.constraint} "
         "(compiling first)…",
     )
+    progress = {"best": -np.inf}
+
+    def on_iteration(i, values, feasible):
+        v = np.where(np.asarray(feasible) & np.isfinite(np.asarray(values)), np.asarray(values), -np.inf)
+        progress["best"] = max(progress["best"], float(v.max()))
+        _say(
+            "worst-case",
+            f"iteration {i + 1}/{settings.iterations}: best feasible {progress['best']:.4g}, "
+            f"{int(np.sum(np.asarray(feasible)))}/{settings.n_starts} candidates feasible",
+        )
+
     res = worst_case.search(
-        setup.plant,
-        setup.scene,
-        base,
-        lcfg,
-        n_starts=args.starts,
-        iterations=args.iterations,
-        learning_rate=args.learning_rate,
-        pd_only=not args.anywhere,
-        seed=cfg.trial.seed,
-        on_iteration=lambda i, v: _say(
-            "worst-case", f"iteration {i + 1}/{args.iterations}: largest objective {float(v.max()):.3g}"
-        ),
+        setup.plant, setup.scene, base, lcfg, settings, seed=cfg.trial.seed, on_iteration=on_iteration
     )
-    order = np.argsort(-np.asarray(res.value))
+    nonfinite = int(np.sum(np.asarray(res.nonfinite_grad)))
+    if nonfinite:
+        _say(
+            "worst-case", f"warning: {nonfinite} non-finite gradient entries (zeroed for their update; see search.npz)"
+        )
+    value = np.asarray(res.value)
+    order = np.argsort(-np.where(np.isfinite(value), value, -np.inf))
     starts = [
         dict(
             value=float(res.value[i]),
             margin=float(res.margin[i]),
             outcome=outcomes.NAMES[int(res.outcome[i])],
+            # a trial that lost its features froze there: its value is not a convergence error
+            failed=int(res.outcome[i]) != outcomes.Outcome.TIMEOUT,
             **{name: float(res.z[i, j]) for j, name in enumerate(worst_case.PARAMS)},
         )
         for i in order
     ]
-    summary = dict(horizon_s=lcfg.max_steps * lcfg.dt, pd_only=not args.anywhere, worst=starts[0], starts=starts)
+    w = starts[0]
+    z_worst = np.asarray(res.z[order[0]])
+    gamma_bound = float(worst_case.gamma_bound_of(z_worst, setup.scene, base.gains))
+    replay = worst_case.replay(z_worst, setup.plant, setup.scene, base, setup.loop, wc.replay_factor)
+    replay_info = dict(
+        horizon_steps=lcfg.max_steps * wc.replay_factor,
+        outcome=outcomes.NAMES[int(replay.outcome)],
+        steps=int(replay.steps),
+        time_s=int(replay.steps) * lcfg.dt,
+        rot_err_deg=float(replay.rot_err_deg),
+        trans_err_mm=float(replay.trans_err_mm),
+        lyap_rate_max=float(replay.lyap_rate_max),
+    )
+    summary = dict(
+        objective=settings.objective,
+        units=worst_case.OBJECTIVES[settings.objective],
+        dtype=jnp.dtype(dtype).name,
+        horizon_s=lcfg.max_steps * lcfg.dt,
+        constraint=settings.constraint,
+        search_loop=dict(stop_d_px=lcfg.stop_d_px, stop_theta_deg=lcfg.stop_theta_deg, max_steps=lcfg.max_steps),
+        feasible_fraction=float(np.mean(np.asarray(res.feasible))),
+        nonfinite_grad_entries=nonfinite,
+        wall_s=float(res.wall_s[-1]),
+        worst=dict(w, gamma_bound=gamma_bound, gamma=setup.loop.gamma, replay=replay_info),
+        starts=starts,
+    )
     np.savez(
         os.path.join(out, "search.npz"),
-        z=np.asarray(res.z),
-        value=np.asarray(res.value),
-        margin=np.asarray(res.margin),
-        history=np.asarray(res.history),
+        **{k: np.asarray(getattr(res, k)) for k in (f.name for f in dc.fields(res))},
+        params=np.asarray(worst_case.PARAMS),
     )
-    w = starts[0]
-    figures = plotting.worst_case_figures(np.asarray(res.history), out) if cfg.output.figures else []
+    # the worst calibration as a `jvs run` folder: replayable config and its trajectory
+    run_dir = os.path.join(out, "worst_run")
+    os.makedirs(run_dir, exist_ok=True)
+    trial_section = {k: getattr(cfg.trial, k) for k in ("start_rotvec_deg", "start_trans_m", "noise_px", "seed")}
+    trial_cfg = cfgmod.TrialConfig(
+        **{
+            k: tuple(tuple(r) for r in v) if k == "a_est" else (tuple(v) if isinstance(v, list) else v)
+            for k, v in worst_case.run_config_of(z_worst, setup.scene.camera.a, trial_section).items()
+        }
+    )
+    run_cfg = dc.replace(
+        cfg,
+        trial=trial_cfg,
+        loop=dc.replace(cfg.loop, max_steps=lcfg.max_steps * wc.replay_factor, keep_trajectory=False),
+        output=dc.replace(cfg.output, dir=run_dir),
+    )
+    with open(os.path.join(run_dir, "config.yaml"), "w") as f:
+        yaml.safe_dump(_resolved(run_cfg, "run"), f, sort_keys=False)
+    traj = {k: np.asarray(v) for k, v in replay.trajectory.items()}
+    np.savez(
+        os.path.join(run_dir, "trajectory.npz"),
+        dt=lcfg.dt,
+        stop_d_px=setup.loop.stop_d_px,
+        image_size=np.array([setup.scene.camera.width, setup.scene.camera.height]),
+        **traj,
+    )
+    figures = []
+    if cfg.output.figures:
+        figures = plotting.worst_case_figures(np.asarray(res.history), out)
+        figures += plotting.run_figures(
+            traj,
+            lcfg.dt,
+            run_dir,
+            stop_d_px=setup.loop.stop_d_px,
+            image_size=(setup.scene.camera.width, setup.scene.camera.height),
+        )
+    where = {"project": "inside Theorem 1's set", "penalty": "with a penalty outside Theorem 1's set"}
+    conv = (
+        f"converges after {replay_info['time_s']:.2f} s ({replay_info['steps']} steps)"
+        if replay_info["outcome"] == "converged"
+        else f"ends {replay_info['outcome']} after {replay_info['time_s']:.2f} s"
+    )
     report = (
-        f"# jvs worst-case\n\nAfter {summary['horizon_s']:.2f} s the worst calibration found leaves "
-        f"{w['value']:.2f} (° + mm) of tool error, Theorem 1 margin {w['margin']:.3f} "
-        f"({'searched inside the PD set' if not args.anywhere else 'searched anywhere in the box'}).\n\n"
+        f"# jvs worst-case\n\nObjective `{settings.objective}`: {summary['units']}; searched "
+        f"{where.get(settings.constraint, 'anywhere in the box')} ({summary['dtype']}, stop rule off, "
+        f"{summary['horizon_s']:.2f} s horizon). The worst point found: **{w['value']:.4g}**, outcome "
+        f"{w['outcome']}{' (a failure: the value is where the trial stopped)' if w['failed'] else ''}, Theorem 1 "
+        f"margin {w['margin']:.4f}, γ bound {gamma_bound:.3g} (loop γ = {setup.loop.gamma:g}). Replayed over "
+        f"{wc.replay_factor}× the horizon with the stop rule it {conv}, final tool error "
+        f"{replay_info['rot_err_deg']:.3g}° / {replay_info['trans_err_mm']:.3g} mm "
+        f"(`jvs run {os.path.join(run_dir, 'config.yaml')}` replays it). {summary['feasible_fraction']:.0%} of "
+        f"the candidates were feasible; {nonfinite} non-finite gradient entries.\n\n"
         "| parameter | value |\n|---|---|\n"
         + "".join(f"| {k} | {w[k]:.4g} |\n" for k in worst_case.PARAMS)
         + "\n"
-        + "".join(f"![]({os.path.basename(f)})\n" for f in figures)
+        + "".join(f"![]({os.path.relpath(f, out)})\n" for f in figures)
     )
     _write_common(out, cfg, "worst-case", summary, report)
-    print(json.dumps(w, indent=2))
+    print(json.dumps(_finite_or_none(summary["worst"]), indent=2))
     print(f"wrote {out}")
     return 0
 
 
 def _worst_case_args(p):
     _config_args(p)
-    p.add_argument("--starts", type=_positive(int), default=8, help="parallel random starts")
-    p.add_argument("--iterations", type=_positive(int), default=30, help="Adam steps")
-    p.add_argument("--learning-rate", type=_positive(float), default=0.1, dest="learning_rate")
-    p.add_argument("--anywhere", action="store_true", help="do not keep the search in Theorem 1's PD set")
+    p.add_argument("--starts", type=_positive(int), help="parallel starts (worst_case.starts)")
+    p.add_argument("--iterations", type=_positive(int), help="iterations (worst_case.iterations)")
+    p.add_argument(
+        "--learning-rate", type=_positive(float), dest="learning_rate", help="step length (worst_case.learning_rate)"
+    )
+    p.add_argument("--objective", help="objective (worst_case.objective): final_error, pose_integral, ...")
+    p.add_argument(
+        "--anywhere", action="store_true", help="search the whole box, not Theorem 1's set (worst_case.constraint=none)"
+    )
 
 
 # --------------------------------------------------------------------------- config

@@ -25,7 +25,7 @@ from typing import Any
 import numpy as np
 import yaml
 
-from jvs import sampling
+from jvs import sampling, worst_case
 from jvs.loop import LoopConfig
 
 
@@ -208,6 +208,62 @@ class OutputConfig:
             _fail("dir", "must be a non-empty path")
 
 
+@dataclasses.dataclass(frozen=True)
+class WorstCaseConfig:
+    """``jvs worst-case`` (:mod:`jvs.worst_case`, docs/worst_case.md): the objective and its
+    weights, the search, Theorem 1's set and the box.
+
+    ``objective`` is a key of :data:`jvs.worst_case.OBJECTIVES` (final_error, pose_integral,
+    lyapunov_growth, visibility); ``rot_weight`` weighs one degree and ``trans_weight`` one
+    millimetre of tool error. ``dtype``: ``auto`` (float64 from
+    :data:`jvs.worst_case.FLOAT64_FROM_STEPS` steps on, where float32 gradients are wrong),
+    ``float32`` or ``float64``. ``replay_factor``: the worst point is rolled out again over this
+    many times the horizon with the stop rule of ``loop`` (does it converge, and when?).
+    """
+
+    objective: str = "final_error"
+    rot_weight: float = 1.0
+    trans_weight: float = 1.0
+    starts: int = 16
+    iterations: int = 60
+    learning_rate: float = 0.3
+    constraint: str = "project"
+    optimizer: str = "ascent"
+    margin_floor: float = 1e-3
+    penalty_weight: float = 1e3
+    start_scale: float = 0.5
+    dtype: str = "auto"
+    replay_factor: int = 10
+    bounds: worst_case.Bounds = worst_case.Bounds()
+
+    def __post_init__(self):
+        if self.dtype not in ("auto", "float32", "float64"):
+            _fail("dtype", f"must be one of ['auto', 'float32', 'float64'], got {self.dtype!r}")
+        _require(self, "replay_factor", self.replay_factor >= 1, "≥ 1")
+        try:  # the search's own checks, each naming its field
+            self.settings()
+        except ValueError as e:
+            field, rest = (str(e).split(" ", 1) + [""])[:2]
+            _fail({"n_starts": "starts"}.get(field, field), rest)
+
+    def settings(self) -> worst_case.SearchSettings:
+        """The :class:`jvs.worst_case.SearchSettings` of this section."""
+        return worst_case.SearchSettings(
+            objective=self.objective,
+            rot_weight=self.rot_weight,
+            trans_weight=self.trans_weight,
+            n_starts=self.starts,
+            iterations=self.iterations,
+            learning_rate=self.learning_rate,
+            constraint=self.constraint,
+            optimizer=self.optimizer,
+            margin_floor=self.margin_floor,
+            penalty_weight=self.penalty_weight,
+            start_scale=self.start_scale,
+            bounds=self.bounds,
+        )
+
+
 #: ``control`` holds the gains of ``loop.law`` as plain values: field name -> number / bool / str.
 Gains = dict
 
@@ -256,6 +312,7 @@ class Config:
     plant: PlantConfig = PlantConfig()
     sweep: SweepConfig = SweepConfig()
     output: OutputConfig = OutputConfig()
+    worst_case: WorstCaseConfig = WorstCaseConfig()
 
     def __post_init__(self):
         # the gains of the chosen law, every field spelled out (defaults filled in)
@@ -426,6 +483,7 @@ USES: dict[str, dict[str, frozenset | None]] = {
         control=None,
         plant=None,
         output=None,
+        worst_case=None,
         trial=frozenset({"start_rotvec_deg", "start_trans_m", "noise_px", "seed"}),
     ),
 }

@@ -1,61 +1,163 @@
-"""Gradient search for the worst calibration error."""
+"""Gradient search for the worst calibration error (jvs.worst_case)."""
 
 from __future__ import annotations
+
+import dataclasses
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jvs import loop, stability, worst_case
+from jvs import lie, loop, worst_case
 from jvs.plants.kinematic import KinematicPlant
+
+DT = jnp.float64
 
 
 @pytest.fixture(scope="module")
 def setup():
-    dtype = jnp.float64 if jax.config.jax_enable_x64 else jnp.float32
-    scene = loop.default_scene(dtype)
-    base = loop.make_trial(scene.camera.a, start_rotvec=(0.1, -0.1, 0.05), start_trans=(0.02, -0.01, 0.03), dtype=dtype)
-    cfg = loop.LoopConfig(estimator="oracle", max_steps=15, stop_d_px=0.0, stop_theta_deg=0.0)
+    scene = loop.default_scene(DT)
+    base = loop.make_trial(scene.camera.a, start_rotvec=(0.1, -0.1, 0.05), start_trans=(0.02, -0.01, 0.03), dtype=DT)
+    cfg = worst_case.search_loop_config(loop.LoopConfig(estimator="oracle", max_steps=12))
     return scene, base, cfg
 
 
 def test_calibration_of_zero_is_exact(setup):
     scene, _, _ = setup
-    cal = worst_case.calibration_of(jnp.zeros(len(worst_case.PARAMS), scene.camera.a.dtype), scene.camera.a)
+    cal = worst_case.calibration_of(jnp.zeros(len(worst_case.PARAMS), DT), scene.camera.a)
     np.testing.assert_allclose(cal.a_est, scene.camera.a)
     np.testing.assert_allclose(cal.r_tilde, np.eye(3), atol=1e-12)
-    z = jnp.asarray([np.log(2.0), 0, 3.0, 10.0, -5.0, 0, 0, 0, 0.01, 0], scene.camera.a.dtype)
+    z = jnp.asarray([np.log(2.0), 0, 3.0, 10.0, -5.0, 0, 0, 0, 0.01, 0], DT)
     cal = worst_case.calibration_of(z, scene.camera.a)
-    assert float(cal.a_est[0, 0]) == pytest.approx(2 * float(scene.camera.a[0, 0]), rel=1e-6)
+    assert float(cal.a_est[0, 0]) == pytest.approx(2 * float(scene.camera.a[0, 0]), rel=1e-12)
     assert float(cal.a_est[0, 1]) == pytest.approx(3.0)
     assert float(cal.a_est[1, 2]) == pytest.approx(float(scene.camera.a[1, 2]) - 5.0)
 
 
-def test_objective_gradient_is_finite_and_nonzero(setup):
-    scene, base, cfg = setup
-    z = jnp.full(len(worst_case.PARAMS), 0.05, scene.camera.a.dtype)
-    g = jax.grad(lambda z: worst_case.objective(z, KinematicPlant(), scene, base, cfg)[0])(z)
-    assert np.all(np.isfinite(g)) and np.abs(g).max() > 0
+Z = np.array([0.1, -0.05, 2.0, 8.0, -6.0, 0.2, -0.15, 0.1, 0.03, -0.02])
 
 
-def test_search_increases_the_error_and_stays_in_the_pd_set(setup):
+@pytest.fixture(scope="module")
+def reference(setup):
+    """One rollout with the trajectory: the objectives recomputed from it in numpy."""
     scene, base, cfg = setup
-    res = worst_case.search(KinematicPlant(), scene, base, cfg, n_starts=2, iterations=6, learning_rate=0.2)
+    trial = dataclasses.replace(base, calibration=worst_case.calibration_of(jnp.asarray(Z, DT), scene.camera.a))
+    res = jax.jit(loop.run_trial, static_argnames="cfg")(
+        KinematicPlant(), scene, trial, cfg=dataclasses.replace(cfg, keep_trajectory=True)
+    )
+    return res
+
+
+@pytest.mark.parametrize("name", list(worst_case.OBJECTIVES))
+def test_objective_value_units_and_gradient(setup, reference, name):
+    """Each objective is what its units say (recomputed from the trajectory), and its gradient
+    matches central differences in float64."""
+    scene, base, cfg = setup
+    settings = worst_case.SearchSettings(objective=name, rot_weight=2.0, trans_weight=0.5)
+    f = jax.jit(jax.value_and_grad(lambda z: worst_case.objective(z, KinematicPlant(), scene, base, cfg, settings)[0]))
+    z = jnp.asarray(Z, DT)
+    value, grad = f(z)
+    tr = {k: np.asarray(v) for k, v in reference.trajectory.items()}
+    if name == "final_error":
+        expect = 2.0 * float(reference.rot_err_deg) + 0.5 * float(reference.trans_err_mm)
+    elif name == "pose_integral":
+        rot = [np.rad2deg(float(lie.rotation_angle(jnp.asarray(tr["goal_tool_rot"].T @ r)))) for r in tr["tool_rot"]]
+        trans = 1e3 * np.linalg.norm(tr["tool_trans"] - tr["goal_tool_trans"], axis=1)
+        expect = cfg.dt * np.sum(2.0 * np.asarray(rot) + 0.5 * trans)
+    elif name == "lyapunov_growth":
+        lyap = tr["lyapunov"]
+        expect = np.max((lyap[1:] - lyap[:-1]) / (cfg.dt * lyap[:-1]))
+    else:
+        c = tr["corners"]
+        expect = -np.min(np.minimum.reduce([c[..., 0], 640 - c[..., 0], c[..., 1], 480 - c[..., 1]]))
+    assert float(value) == pytest.approx(expect, rel=1e-9)
+    assert np.all(np.isfinite(grad)) and np.abs(grad).max() > 0
+    direction = jnp.asarray(np.random.default_rng(0).normal(size=10), DT) * 1e-3
+    h = 1e-4
+    fd = (float(f(z + h * direction)[0]) - float(f(z - h * direction)[0])) / (2 * h)
+    assert float(grad @ direction) == pytest.approx(fd, rel=1e-4, abs=1e-9)
+
+
+def test_pull_back_lands_in_the_set(setup):
+    """The closed-form Newton pull-back moves infeasible points onto margin ≥ floor (no rollout)."""
+    scene, _, _ = setup
+    a = scene.camera.a
+    half = worst_case.Bounds().half_widths(DT)
+    x = jnp.asarray(np.random.default_rng(1).uniform(-1, 1, (64, 10)), DT)
+    before = jax.vmap(lambda x: worst_case.margin_of(half * x, a))(x)
+    assert float(jnp.min(before)) < 0  # some start outside Theorem 1's set
+    pulled = jax.jit(jax.vmap(lambda x: worst_case._pull_back(x, half, a, 1e-3, iterations=8)))(x)
+    after = jax.vmap(lambda x: worst_case.margin_of(half * x, a))(pulled)
+    assert float(jnp.min(after)) >= 1e-3 * 0.999
+    assert float(jnp.max(jnp.abs(pulled))) <= 1.0
+    inside = np.asarray(before) >= 1e-3
+    np.testing.assert_array_equal(np.asarray(pulled)[inside], np.asarray(x)[inside])  # feasible: untouched
+
+
+@pytest.fixture(scope="module")
+def searched(setup):
+    scene, base, cfg = setup
+    settings = worst_case.SearchSettings(n_starts=3, iterations=8, learning_rate=0.3)
+    first = worst_case.search(KinematicPlant(), scene, base, cfg, settings, seed=0)
+    traces = worst_case.compile_count()["step"]
+    again = worst_case.search(
+        KinematicPlant(), scene, base, cfg, dataclasses.replace(settings, learning_rate=0.1, iterations=3), seed=5
+    )
+    return settings, first, again, traces
+
+
+def test_search_ascends_inside_the_set_and_records_flags(setup, searched):
+    scene, _, _ = setup
+    settings, res, _, _ = searched
     hist = np.asarray(res.history)
-    assert hist.shape == (6, 2)
-    assert np.all(np.asarray(res.value) >= hist[0] - 1e-6)  # best iterate kept
-    assert np.all(np.asarray(res.value) > 1.2 * hist[0])  # the ascent found worse calibrations
-    for z in np.asarray(res.z):
-        cal = worst_case.calibration_of(jnp.asarray(z, scene.camera.a.dtype), scene.camera.a)
-        assert float(stability.theorem1_margin(scene.camera.a, cal.a_est, cal.r_tilde)) > 0
-    half = np.asarray(worst_case.Bounds().half_widths())
-    assert np.all(np.abs(np.asarray(res.z)) <= half + 1e-9)
+    assert hist.shape == (8, 3) and np.asarray(res.feasible).shape == (8, 3)
+    assert np.asarray(res.nonfinite_grad).shape == (8, 3) and np.asarray(res.nonfinite_grad).sum() == 0
+    assert np.all(np.asarray(res.value) >= hist[0])  # best candidate kept
+    assert np.max(np.asarray(res.value)) > 1.1 * np.max(hist[0])  # the ascent found worse calibrations
+    # "project": every candidate lies in Theorem 1's set, margin ≥ floor
+    assert np.all(np.asarray(res.feasible))
+    assert np.min(np.asarray(res.margin_history)) >= settings.margin_floor * 0.999
+    half = np.asarray(worst_case.Bounds().half_widths(DT))
+    assert np.all(np.abs(np.asarray(res.z)) <= half + 1e-12)
+    for z, m in zip(np.asarray(res.z), np.asarray(res.margin)):
+        assert float(worst_case.margin_of(jnp.asarray(z, DT), scene.camera.a)) == pytest.approx(m, rel=1e-9)
+    assert np.all(np.diff(np.asarray(res.wall_s)) >= 0)
 
 
-def test_bad_bounds_and_arguments(setup):
+def test_search_reuses_the_compiled_step(searched):
+    """A second call (another seed, learning rate and iteration count) does not recompile."""
+    _, _, again, traces = searched
+    assert worst_case.compile_count()["step"] == traces
+    assert np.asarray(again.history).shape == (3, 3)
+
+
+def test_random_search_keeps_the_margin_band(setup):
     scene, base, cfg = setup
-    with pytest.raises(ValueError, match="Bounds.pp_px"):
+    tr = worst_case.random_search(
+        KinematicPlant(), scene, base, cfg, worst_case.SearchSettings(), budget_s=1e-3, batch=8, seed=0
+    )
+    assert len(tr.best) >= 1 and tr.rollouts[0] == 8 and np.all(np.diff(tr.best) >= 0)
+    assert 0 < tr.best_margin < 0.02
+    assert float(worst_case.margin_of(jnp.asarray(tr.best_z, DT), scene.camera.a)) == pytest.approx(tr.best_margin)
+
+
+def test_bad_settings_name_the_field(setup):
+    scene, base, cfg = setup
+    with pytest.raises(ValueError, match="pp_px"):
         worst_case.Bounds(pp_px=-1.0)
     with pytest.raises(ValueError, match="n_starts"):
-        worst_case.search(KinematicPlant(), scene, base, cfg, n_starts=0)
+        worst_case.SearchSettings(n_starts=0)
+    with pytest.raises(ValueError, match="objective"):
+        worst_case.SearchSettings(objective="speed")
+    with pytest.raises(ValueError, match="constraint"):
+        worst_case.SearchSettings(constraint="soft")
+    with pytest.raises(ValueError, match="stop_d_px"):
+        worst_case.search(KinematicPlant(), scene, base, loop.LoopConfig(estimator="oracle", max_steps=5))
+    with pytest.raises(ValueError, match="seed"):
+        worst_case.search(KinematicPlant(), scene, base, cfg, seed=-1)
+
+
+def test_default_dtype_follows_the_measured_crossover():
+    assert worst_case.default_dtype(worst_case.FLOAT64_FROM_STEPS - 1) == jnp.float32
+    assert worst_case.default_dtype(worst_case.FLOAT64_FROM_STEPS) == jnp.float64
