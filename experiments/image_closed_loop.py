@@ -214,7 +214,8 @@ def cmd_sets(args) -> str:
     out = [header(args)]
     sig_c = SIGMA_CORNER_PER_PCT * 100 * args.noise
     sig_e = SIGMA_EDGE_PER_PCT * 100 * args.noise
-    cams = [("image", "image", None)] + [(f"ideal σ={s:.3f}", "ideal", s) for s in (sig_c, sig_e)]
+    # ideal first: cheap, so a run cut short by a time limit still has the comparison rows
+    cams = [(f"ideal σ={s:.3f}", "ideal", s) for s in (sig_c, sig_e)] + [("image", "image", None)]
     setups = {label: setup_for(mode, args.noise, max_steps=args.max_steps) for label, mode, _ in cams}
     gains = setups["image"].gains
     rows, npz = [], {}
