@@ -88,19 +88,56 @@ class CameraConfig:
         _require(self, "photometric_noise", self.photometric_noise >= 0, "≥ 0")
 
 
+TARGET_KINDS = ("paper", "square", "cloud", "points")
+
+
 @dataclasses.dataclass(frozen=True)
 class TargetConfig:
-    """The feature set and where the goal camera sees it from."""
+    """The feature set (world frame, metres) and the goal.
 
+    ``kind``: ``paper`` (:func:`jvs.targets.paper_target`: ``n_directions``, ``scale``),
+    ``square`` (four corners of side ``side_m`` in the plane z = 0, RVC3's IBVS target),
+    ``cloud`` (``n_points`` uniform random points in ± ``half_extent_m``, drawn from ``seed``) or
+    ``points`` (the (N, 3) list ``points``). The goal camera looks along +z at the world origin
+    from ``distance_m``; or, with ``goal_image_px`` (the desired image points p*, one [u, v] per
+    target point), the goal is the camera pose that sees the points there (found at config time
+    by least squares with the true camera; p* inconsistent with the target is refused).
+    """
+
+    kind: str = "paper"
     n_directions: int = 6
     scale: float = 1.0
     distance_m: float = 0.5
+    side_m: float = 0.2
+    n_points: int = 12
+    seed: int = 0
+    half_extent_m: tuple = (0.15, 0.1, 0.05)
+    points: tuple | None = None
+    goal_image_px: tuple | None = None
 
     def __post_init__(self):
+        if self.kind not in TARGET_KINDS:
+            _fail("kind", f"must be one of {list(TARGET_KINDS)}, got {self.kind!r}")
         if self.n_directions not in (4, 6):
             _fail("n_directions", f"must be 4 or 6, got {self.n_directions!r}")
         _require(self, "scale", self.scale > 0, "> 0")
         _require(self, "distance_m", self.distance_m > 0, "> 0")
+        _require(self, "side_m", self.side_m > 0, "> 0")
+        _require(self, "n_points", self.n_points >= 3, "≥ 3")
+        _require(self, "seed", self.seed >= 0, "≥ 0")
+        if np.shape(self.half_extent_m) != (3,) or not all(h >= 0 for h in self.half_extent_m):
+            _fail("half_extent_m", f"must be 3 numbers ≥ 0, got {self.half_extent_m!r}")
+        if self.kind == "points":
+            if self.points is None:
+                _fail("points", "kind 'points' needs the list of (x, y, z) target points")
+            if np.ndim(self.points) != 2 or np.shape(self.points)[1] != 3 or len(self.points) < 3:
+                _fail("points", f"must be a list of ≥ 3 [x, y, z] points, got {self.points!r}")
+        elif self.points is not None:
+            _fail("points", f"is read only with kind 'points', not {self.kind!r}")
+        if self.goal_image_px is not None and not (
+            np.ndim(self.goal_image_px) == 2 and np.asarray(self.goal_image_px).shape[-1] == 2
+        ):
+            _fail("goal_image_px", f"must be a list of [u, v] pixels, one per target point, got {self.goal_image_px!r}")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -274,6 +311,7 @@ def _gains_fields(law: str, given: dict) -> dict:
 
     default = control.LAWS[law].default_gains()
     out = {}
+    off_at_zero = {f.name: bool(f.metadata.get("off_at_zero")) for f in dataclasses.fields(default)}
     for f in dataclasses.fields(default):
         value = getattr(default, f.name)
         # the shortest decimal that round-trips the default's dtype (3e-4, not 0.0003000000142...)
@@ -284,7 +322,10 @@ def _gains_fields(law: str, given: dict) -> dict:
             hint = f"; moved to {MOVED[key]}" if key in MOVED else ""
             _fail(key, f"unknown gain of law {law!r} (known: {', '.join(out)}){hint}")
         if isinstance(out[k], float):
-            if not (_is_number(v) and np.isfinite(v) and v > 0):
+            if off_at_zero[k]:  # an option that 0 turns off (saturation, the adaptive gain's λ0)
+                if not (_is_number(v) and np.isfinite(v) and v >= 0):
+                    _fail(key, f"must be a number ≥ 0 (0: off), got {v!r}")
+            elif not (_is_number(v) and np.isfinite(v) and v > 0):
                 _fail(key, f"must be a number > 0, got {v!r}")
             out[k] = float(v)
         elif type(v) is not type(out[k]):
@@ -620,12 +661,23 @@ def build_scene(cfg: Config, dtype=None):
                 c.psf_sigma_px, c.photometric_noise, lens=lens, quantize=c.quantize, dtype=dtype
             )
         )
-    scene = loop.Scene(
-        camera=camera.Camera(a, c.width, c.height),
-        target=targets.paper_target(cfg.target.n_directions, cfg.target.scale, dtype=dtype),
-        goal_camera=lie.Pose(jnp.eye(3, dtype=dtype), jnp.array([0.0, 0.0, -cfg.target.distance_m], dtype)),
-        imaging=imaging,
-    )
+    target = build_target(cfg.target, dtype)
+    cam_true = camera.Camera(a, c.width, c.height)
+    goal = lie.Pose(jnp.eye(3, dtype=dtype), jnp.array([0.0, 0.0, -cfg.target.distance_m], dtype))
+    if cfg.target.goal_image_px is not None:
+        goal = _goal_from_image(cfg.target, cam_true, target, goal)
+    scene = loop.Scene(camera=cam_true, target=target, goal_camera=goal, imaging=imaging)
+    if imaging is not None and not target.edges:
+        _fail("camera.mode", f"'image' renders the target's edges; target.kind {cfg.target.kind!r} has none")
+    # What the estimator needs, said now (a law that needs no pose estimate runs none).
+    from jvs import control, epipolar
+
+    if control.LAWS[cfg.loop.law].needs_estimate:
+        est = epipolar.ESTIMATORS[cfg.loop.estimator]
+        try:
+            targets.check_for_estimator(target, cfg.loop.estimator, est.needs_lines, est.min_points)
+        except ValueError as e:
+            _fail("target", f"{e} (loop.estimator={cfg.loop.estimator!r}, loop.law={cfg.loop.law!r})")
     # The goal image must show the whole target, or every trial would end at step 0.
     points = scene.goal_camera.inverse().apply(scene.target.corners)
     _, valid = camera.project(scene.camera, points)
@@ -639,17 +691,75 @@ def build_scene(cfg: Config, dtype=None):
     return scene
 
 
-def build_gains(cfg: Config, dtype=None):
-    """The gains pytree of ``loop.law`` from the ``control`` section."""
+def build_target(t: TargetConfig, dtype):
+    """The :class:`jvs.targets.Target` of the ``target`` section."""
+    from jvs import targets
+
+    try:
+        if t.kind == "paper":
+            return targets.paper_target(t.n_directions, t.scale, dtype=dtype)
+        if t.kind == "square":
+            return targets.square(t.side_m, dtype=dtype)
+        if t.kind == "cloud":
+            return targets.random_cloud(t.seed, t.n_points, half_extent=t.half_extent_m, dtype=dtype)
+        return targets.points(t.points, dtype=dtype)
+    except ValueError as e:
+        raise ConfigError(f"target.{'points' if t.kind == 'points' else 'kind'}: {e}") from None
+
+
+def _goal_from_image(t: TargetConfig, cam_true, target, guess):
+    """The goal camera pose that sees the target points at ``t.goal_image_px`` (p*): least squares
+    on the reprojection error with the true camera (the scene's, not the controller's), from the
+    default goal; refused when p* does not fit the target (RMS > 0.5 px) or leaves the image."""
+    import jax.numpy as jnp
+    from scipy.optimize import least_squares
+    from scipy.spatial.transform import Rotation
+
+    from jvs import lie
+
+    px = np.asarray(t.goal_image_px, np.float64)
+    pts = np.asarray(target.corners, np.float64)
+    if px.shape[0] != pts.shape[0]:
+        _fail("target.goal_image_px", f"needs one [u, v] per target point ({pts.shape[0]}), got {px.shape[0]}")
+    a = np.asarray(cam_true.a, np.float64)
+
+    def residual(x):  # in float64 numpy: finite differences need it
+        p_cam = (pts - x[3:]) @ Rotation.from_rotvec(x[:3]).as_matrix()  # Rᵀ (P − t), row-wise
+        hom = p_cam @ a.T
+        return (hom[:, :2] / hom[:, 2:] - px).ravel()
+
+    x0 = np.concatenate([np.zeros(3), np.asarray(guess.trans, np.float64)])
+    sol = least_squares(residual, x0, method="lm")
+    rms = float(np.sqrt(np.mean(sol.fun**2)))
+    if not sol.success or rms > 0.5:
+        _fail("target.goal_image_px", f"no camera pose sees the target points there (RMS reprojection {rms:.3g} px)")
+    dtype = cam_true.a.dtype
+    x = sol.x
+    return lie.Pose(lie.so3_exp(jnp.asarray(x[:3], dtype)), jnp.asarray(x[3:], dtype))
+
+
+def build_gains(cfg: Config, dtype=None, scene=None):
+    """The gains pytree of ``loop.law`` from the ``control`` section.
+
+    IBVS with ``control.depth: desired`` gets the per-point desired depths Z* (the target's
+    depths in the goal camera, known with the target model and the goal) as ``z_goal`` (N,);
+    ``scene`` is then required.
+    """
     import jax.numpy as jnp
 
     from jvs import control
 
     dtype = dtype or jnp.float32
     default = control.LAWS[cfg.loop.law].default_gains(dtype)
-    return dataclasses.replace(
+    gains = dataclasses.replace(
         default, **{k: (jnp.asarray(v, dtype) if isinstance(v, float) else v) for k, v in cfg.control.items()}
     )
+    if getattr(gains, "depth", None) == "desired":
+        if scene is None:
+            raise ValueError("build_gains: control.depth 'desired' needs the scene (the goal depths of the points)")
+        z = scene.goal_camera.inverse().apply(scene.target.corners)[:, 2]
+        gains = dataclasses.replace(gains, z_goal=z.astype(dtype))
+    return gains
 
 
 def build_plant(cfg: Config, scene):
@@ -683,7 +793,7 @@ def build(cfg: Config, dtype=None) -> Setup:
     """Scene, plant, gains and loop settings of a config: the one sequence every command and
     experiment uses."""
     scene = build_scene(cfg, dtype)
-    gains = build_gains(cfg, scene.camera.a.dtype)
+    gains = build_gains(cfg, scene.camera.a.dtype, scene)
     return Setup(scene=scene, plant=build_plant(cfg, scene), gains=gains, loop=cfg.loop)
 
 
