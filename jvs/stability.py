@@ -16,11 +16,53 @@ from jvs import lie
 def lyapunov(rel: lie.Pose, gamma) -> jax.Array:
     """Eq 12: ``L(R, T) = ‖R − I‖²_F + γ‖T‖² = 2(3 − tr R) + γ‖T‖²``.
 
+    Evaluated as the Frobenius sum of ``(R − I)²``, not as ``2(3 − tr R)``: near the goal the
+    trace form cancels catastrophically (float32: ``3 − tr R`` has an absolute error of ~3·eps,
+    which at θ = 1e-3 rad is 36 % of θ²), while each entry of ``R − I`` is O(θ) with an absolute
+    error of ~eps, so the sum of squares keeps a relative error of ~eps/θ
+    (``tests/test_stability.py``, docs/worst_case.md).
+
     Args:
       rel: pose of the current camera in the goal camera (R, T).
       gamma: () positive weight (1/m²).
     """
-    return 2.0 * (3.0 - jnp.trace(rel.rot)) + gamma * jnp.dot(rel.trans, rel.trans)
+    e = rel.rot - jnp.eye(3, dtype=rel.rot.dtype)
+    return jnp.sum(e * e) + gamma * jnp.dot(rel.trans, rel.trans)
+
+
+def lyapunov_rate(rel: lie.Pose, gamma, a_true, a_est, r_tilde, t_tilde, points_goal, k_omega, k_v) -> jax.Array:
+    """Continuous-time ``L̇`` (eq 12) under the law with exact estimates (the oracle), via eq 11.
+
+    The law is ``ω_r = −k_ω sin θ Ãμ/‖Ãμ‖`` (eq 9) and the frame-consistent
+    ``v_r = −k_v d(T) ÃRᵀT/‖ÃRᵀT‖`` (eq 10, ``docs/control.md``), with ``d(T)`` the de-rotated
+    disparity of the features (section 2); the camera twist is ``Ad(R̃, T̃)`` of it (eq 11) and
+    ``L̇ = 4 sin θ μᵀω_c + 2γ Tᵀ R v_c`` (body velocities). Analysis only: reads the truth.
+
+    Args:
+      rel: pose of the current camera in the goal camera (R, T).
+      gamma: () weight of ‖T‖² (1/m²).
+      a_true, a_est, r_tilde, t_tilde: the calibration (eqs 8, 11).
+      points_goal: (N, 3) features in the goal camera frame.
+      k_omega, k_v: () the law's gains.
+
+    Returns:
+      () L̇ (1/s).
+    """
+    at = cam.a_tilde(a_true, a_est)
+    r, t = rel.rot, rel.trans
+    theta = lie.rotation_angle(r)
+    mu = lie.normalize(lie.so3_log(r))
+
+    def proj(p):
+        q = p @ a_true.T
+        return q[:, :2] / q[:, 2:]
+
+    d = lie.safe_norm((proj(points_goal - t) - proj(points_goal)).reshape(-1))  # rotation discounted
+    w_r = -k_omega * jnp.sin(theta) * lie.normalize(at @ mu)  # eq 9
+    v_r = -k_v * d * lie.normalize(at @ (r.T @ t))  # eq 10, frame-consistent
+    xi_c = lie.adjoint(lie.Pose(r_tilde, t_tilde)) @ jnp.concatenate([w_r, v_r])  # eq 11
+    # d/dt ‖R − I‖² = −2 tr(R J(ω)) = 4 sin θ μᵀω;  d/dt γ‖T‖² = 2γ Tᵀ R v (body velocity)
+    return 4.0 * jnp.sin(theta) * (mu @ xi_c[:3]) + 2.0 * gamma * (t @ (r @ xi_c[3:]))
 
 
 def _sym_min_eig(m: jax.Array) -> jax.Array:

@@ -465,6 +465,7 @@ def search(
     settings: SearchSettings = SearchSettings(),
     seed: int = 0,
     on_iteration: Callable[[int, jax.Array, jax.Array], None] | None = None,
+    budget_s: float | None = None,
 ) -> SearchResult:
     """Maximise ``settings.objective`` over calibration errors from ``n_starts`` starts at once.
 
@@ -480,6 +481,8 @@ def search(
       seed: seed of the starts and restarts.
       on_iteration: called as ``on_iteration(i, values, feasible)`` after iteration i with the
         (S,) objective of the candidates and their feasibility (e.g. to print progress).
+      budget_s: stop after the iteration that passes this many seconds (compilation included);
+        None: run every iteration. The history then has fewer rows than ``settings.iterations``.
 
     Returns:
       :class:`SearchResult` (best feasible candidate of each start slot, restarts included).
@@ -521,6 +524,8 @@ def search(
         wall.append(time.perf_counter() - t0)
         if on_iteration is not None:
             on_iteration(it, aux.value, feasible)
+        if budget_s is not None and wall[-1] >= budget_s:
+            break
     cols = [jnp.stack(c) for c in zip(*rows)]
     return SearchResult(
         z=half * best["x"],

@@ -161,3 +161,42 @@ def test_bad_settings_name_the_field(setup):
 def test_default_dtype_follows_the_measured_crossover():
     assert worst_case.default_dtype(worst_case.FLOAT64_FROM_STEPS - 1) == jnp.float32
     assert worst_case.default_dtype(worst_case.FLOAT64_FROM_STEPS) == jnp.float64
+
+
+def test_cli_writes_the_worst_point_replayable(tmp_path):
+    """`jvs worst-case`: feasibility flags and the search's loop in the outputs, and a `jvs run`
+    config of the worst calibration."""
+    import json
+
+    import yaml
+
+    from jvs import cli
+    from jvs import config as cfgmod
+
+    path = tmp_path / "wc.yaml"
+    path.write_text(
+        yaml.safe_dump(
+            dict(
+                loop=dict(estimator="oracle", max_steps=6),
+                worst_case=dict(starts=2, iterations=2, replay_factor=2, objective="pose_integral"),
+                output=dict(figures=False),
+            )
+        )
+    )
+    out = tmp_path / "run"
+    assert cli.main(["worst-case", str(path), "--out", str(out), "--starts", "3"]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["search_loop"]["stop_d_px"] == 0 and summary["objective"] == "pose_integral"
+    assert summary["dtype"] == "float32" and len(summary["starts"]) == 3  # --starts overrides the file
+    assert summary["worst"]["replay"]["horizon_steps"] == 12 and summary["worst"]["gamma_bound"] is not None
+    assert cfgmod.load(str(out / "config.yaml"), command="worst-case").worst_case.starts == 3
+    data = np.load(out / "search.npz")
+    assert data["feasible"].shape == (2, 3) and data["nonfinite_grad"].shape == (2, 3)
+    run_cfg = cfgmod.load(str(out / "worst_run" / "config.yaml"), command="run")
+    w = summary["worst"]
+    z = np.array([w[k] for k in worst_case.PARAMS])
+    a = loop.default_scene(jnp.float64).camera.a
+    np.testing.assert_allclose(np.asarray(run_cfg.trial.a_est), worst_case.calibration_of(jnp.asarray(z), a).a_est)
+    assert run_cfg.trial.r_tilde_rotvec_deg == pytest.approx(np.rad2deg(z[5:8]))
+    assert run_cfg.loop.max_steps == 12 and run_cfg.loop.stop_d_px == 1.0  # the config's stop rule
+    assert (out / "worst_run" / "trajectory.npz").exists()

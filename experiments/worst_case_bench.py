@@ -1,0 +1,213 @@
+"""Worst-case search against margin-filtered random search at equal wall time, compilation included.
+
+Both methods maximise the same objective (``final_error``: ° + mm of tool error after the
+horizon, stop rule off) over the same box, inside Theorem 1's set, on the kinematic plant with
+the oracle estimator (configs/worst_case.yaml: 50 steps of 0.04 s). Per seed, each method starts
+from cold caches (``jax.clear_caches()``: it pays its own compilation) and runs for ``--budget``
+seconds; the order of the two alternates with the seed, since the CPU is shared.
+
+* gradient: :func:`jvs.worst_case.search` (projected ascent with restarts, ``--starts`` starts;
+  each iteration is S value-and-gradient rollouts);
+* random: :func:`jvs.worst_case.random_search`, uniform draws in the box kept when their margin
+  lies in (0, 0.02) (free to compute), evaluated forward in batches of ``--batch``.
+
+``--ablation`` instead compares the constraint handlings and optimisers at a fixed iteration count
+(compilation excluded): project/penalty/none × ascent/adam.
+
+    python experiments/worst_case_bench.py --seeds 5 --budget 40
+    python experiments/worst_case_bench.py --ablation --seeds 3 --iterations 100
+
+Writes ``docs/figures/worst_case_bench.png`` and prints the markdown table of docs/worst_case.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jvs import config as cfgmod
+from jvs import worst_case
+
+ROOT = os.path.join(os.path.dirname(__file__), "..")
+
+
+def _setup(steps: int, dtype):
+    cfg = cfgmod.load(os.path.join(ROOT, "configs", "worst_case.yaml"), [f"loop.max_steps={steps}"], "worst-case")
+    setup = cfgmod.build(cfg, dtype)
+    base = cfgmod.build_trial(cfg, setup)
+    return setup, base, worst_case.search_loop_config(setup.loop)
+
+
+def _gradient_trace(res: worst_case.SearchResult, starts: int):
+    h = np.where(np.asarray(res.feasible), np.asarray(res.history), -np.inf)
+    best = np.maximum.accumulate(h.max(axis=1))
+    return np.asarray(res.wall_s), starts * np.arange(1, len(best) + 1), best
+
+
+def bench(args) -> dict:
+    setup, base, lcfg = _setup(args.steps, jnp.float32)
+    settings = worst_case.SearchSettings(
+        n_starts=args.starts, iterations=100000, learning_rate=args.learning_rate, margin_floor=args.floor
+    )
+    runs = []
+    for seed in range(args.seeds):
+        row = dict(seed=seed, load_before=os.getloadavg()[0])
+        order = ("gradient", "random") if seed % 2 == 0 else ("random", "gradient")
+        for method in order:
+            jax.clear_caches()
+            traces0 = worst_case.compile_count()
+            if method == "gradient":
+                res = worst_case.search(setup.plant, setup.scene, base, lcfg, settings, seed=seed, budget_s=args.budget)
+                wall, rollouts, best = _gradient_trace(res, args.starts)
+                margin = float(np.asarray(res.margin)[np.argmax(np.asarray(res.value))])
+                first = float(wall[0])
+            else:
+                tr = worst_case.random_search(
+                    setup.plant, setup.scene, base, lcfg, settings, budget_s=args.budget, batch=args.batch, seed=seed
+                )
+                wall, rollouts, best, margin, first = (
+                    tr.wall_s,
+                    tr.rollouts,
+                    tr.best,
+                    tr.best_margin,
+                    float(tr.wall_s[0]),
+                )
+            traces = {k: worst_case.compile_count()[k] - traces0[k] for k in traces0}
+            within = wall <= args.budget
+            row[method] = dict(
+                wall=wall.tolist(),
+                rollouts=rollouts.tolist(),
+                best=best.tolist(),
+                final=float(best[within][-1]) if within.any() else float("nan"),
+                rollouts_in_budget=int(rollouts[within][-1]) if within.any() else 0,
+                first_s=first,
+                margin=margin,
+                traces=traces,
+            )
+            print(
+                f"seed {seed} {method:8s}: best {row[method]['final']:.2f} in {args.budget:g} s, "
+                f"{row[method]['rollouts_in_budget']} rollouts, first result after {first:.1f} s, "
+                f"margin {margin:.4f}, traces {traces}, load {os.getloadavg()[0]:.1f}",
+                flush=True,
+            )
+        runs.append(row)
+    return dict(args=vars(args), runs=runs)
+
+
+def plot(data: dict, path: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    budget = data["args"]["budget"]
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4.2), layout="constrained")
+    colors = dict(gradient="tab:red", random="tab:blue")
+    labels = dict(gradient="gradient (projected ascent)", random="random, margin in (0, 0.02)")
+    for method in ("gradient", "random"):
+        for i, row in enumerate(data["runs"]):
+            r = row[method]
+            lab = labels[method] if i == 0 else None
+            axes[0].step(r["wall"], r["best"], where="post", color=colors[method], lw=1.2, alpha=0.8, label=lab)
+            axes[1].step(r["rollouts"], r["best"], where="post", color=colors[method], lw=1.2, alpha=0.8, label=lab)
+    axes[0].axvline(budget, color="0.4", ls="--", lw=1)
+    axes[0].set_xlabel("wall time since the call (s), compilation included")
+    axes[1].set_xlabel("rollouts (gradient: value-and-gradient rollouts)")
+    axes[1].set_xscale("log")
+    for ax in axes:
+        ax.set_ylabel("best objective: tool error after 2 s (° + mm)")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8, loc="lower right")
+    n = len(data["runs"])
+    fig.suptitle(f"Worst calibration inside Theorem 1's set, kinematic plant, oracle estimator: {n} seeds")
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def table(data: dict) -> str:
+    budget = data["args"]["budget"]
+    lines = [
+        "| seed | gradient: best | rollouts | first result (s) | random: best | rollouts | first result (s) |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for row in data["runs"]:
+        g, r = row["gradient"], row["random"]
+        lines.append(
+            f"| {row['seed']} | {g['final']:.1f} | {g['rollouts_in_budget']} | {g['first_s']:.1f} | "
+            f"{r['final']:.1f} | {r['rollouts_in_budget']} | {r['first_s']:.1f} |"
+        )
+    gm = np.median([row["gradient"]["final"] for row in data["runs"]])
+    rm = np.median([row["random"]["final"] for row in data["runs"]])
+    wins = sum(row["gradient"]["final"] > row["random"]["final"] for row in data["runs"])
+    lines.append(f"| median | **{gm:.1f}** | | | **{rm:.1f}** | | |")
+    lines.append(f"\nAt {budget:g} s each: the gradient search wins {wins} of {len(data['runs'])} seeds.")
+    return "\n".join(lines)
+
+
+def ablation(args) -> None:
+    """Constraint handling × optimiser at a fixed iteration count (compilation excluded)."""
+    setup, base, lcfg = _setup(args.steps, jnp.float32)
+    print("| constraint | optimizer | median best | feasible candidates | best per seed |")
+    print("|---|---|---|---|---|")
+    for constraint in ("project", "penalty", "none"):
+        for optimizer in ("ascent", "adam"):
+            settings = worst_case.SearchSettings(
+                n_starts=args.starts,
+                iterations=args.iterations,
+                learning_rate=args.learning_rate if optimizer == "ascent" else 0.1,
+                constraint=constraint,
+                optimizer=optimizer,
+                margin_floor=args.floor,
+            )
+            bests, feas = [], []
+            for seed in range(args.seeds):
+                res = worst_case.search(setup.plant, setup.scene, base, lcfg, settings, seed=seed)
+                # the best *feasible* (margin > 0) candidate, whatever the search's own constraint
+                ok = np.asarray(res.margin_history) > 0
+                h = np.where(ok, np.asarray(res.history), -np.inf)
+                bests.append(float(h.max()))
+                feas.append(float(ok.mean()))
+            print(
+                f"| {constraint} | {optimizer} | {np.median(bests):.1f} | {np.mean(feas):.0%} | "
+                f"{', '.join(f'{b:.1f}' for b in bests)} |",
+                flush=True,
+            )
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--seeds", type=int, default=5)
+    p.add_argument("--budget", type=float, default=40.0, help="seconds per method and seed")
+    p.add_argument("--steps", type=int, default=50, help="horizon (control steps)")
+    p.add_argument("--starts", type=int, default=16)
+    p.add_argument("--learning-rate", type=float, default=0.3, dest="learning_rate")
+    p.add_argument("--floor", type=float, default=1e-3, help="margin floor of the gradient search")
+    p.add_argument("--batch", type=int, default=512, help="random search batch")
+    p.add_argument("--ablation", action="store_true")
+    p.add_argument("--iterations", type=int, default=100, help="iterations of the ablation")
+    p.add_argument("--out", default=os.path.join(ROOT, "docs", "figures", "worst_case_bench.png"))
+    p.add_argument("--json", default=os.path.join(ROOT, "runs", "worst_case_bench.json"))
+    args = p.parse_args()
+    print(f"{platform.node()}: {os.cpu_count()} CPUs, JAX {jax.__version__} {jax.devices()[0].platform}", flush=True)
+    if args.ablation:
+        ablation(args)
+        return
+    t0 = time.perf_counter()
+    data = bench(args)
+    os.makedirs(os.path.dirname(args.json), exist_ok=True)
+    with open(args.json, "w") as f:
+        json.dump(data, f)
+    plot(data, args.out)
+    print(table(data))
+    print(f"wrote {args.out}, {args.json} ({time.perf_counter() - t0:.0f} s)")
+
+
+if __name__ == "__main__":
+    main()
