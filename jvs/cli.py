@@ -631,11 +631,91 @@ def _plot_args(p):
     p.add_argument("--linear", action="store_true", help="linear instead of log scale for errors")
 
 
+# --------------------------------------------------------------------------- compare
+
+
+def _cmd_compare(args) -> int:
+    """``jvs sweep`` of one config for several laws on the same trials (issue 15)."""
+    from jvs import control, sampling, sweep
+
+    cfg = _load(args, "compare")
+    laws = [x for x in args.laws.split(",") if x]
+    unknown = [x for x in laws if x not in control.LAWS]
+    if not laws or unknown:
+        raise cfgmod.ConfigError(f"--laws: unknown law(s) {unknown or args.laws!r} (known: {', '.join(control.LAWS)})")
+    out = _prepare_out(cfg, "compare", args.force)
+    sw = cfg.sweep
+    rows, headline = [], {}
+    for law in laws:
+        # each law with its default gains (``control`` holds one law's gains, so compare reads none)
+        law_cfg = dataclasses.replace(cfg, loop=dataclasses.replace(cfg.loop, law=law), control={})
+        setup = cfgmod.build(law_cfg)
+        if sw.grid.x is not None:
+            trials, params = sampling.grid(
+                sw.distribution, setup.scene, sw.grid.x, sw.grid.y, sw.grid.per_cell, seed=sw.seed, gains=setup.gains
+            )
+        else:
+            trials, params = sampling.sample(sw.distribution, setup.scene, sw.n_trials, seed=sw.seed, gains=setup.gains)
+        n = sweep.batch_size(trials)
+        _say("compare", f"{law}: {n} trials of ≤ {setup.loop.max_steps} steps (the same draws for every law)…")
+        try:
+            m = sweep.sweep(
+                setup.plant,
+                setup.scene,
+                trials,
+                setup.loop,
+                chunk_size=sw.chunk_size,
+                block_size=sw.block_size,
+                out_dir=os.path.join(out, law, "chunks"),
+                progress=sys.stderr.isatty(),
+            )
+        except ValueError as e:
+            raise cfgmod.ConfigError(f"output.dir: {e}") from None
+        np.savez(os.path.join(out, law, "trials.npz"), **m, **{f"param_{k}": np.asarray(v) for k, v in params.items()})
+        codes = m["outcome"]
+        conv = codes == outcomes.CONVERGED
+        med = lambda k, m=m, conv=conv: float(np.median(m[k][conv])) if conv.any() else None  # noqa: E731
+        headline[law] = dict(
+            n_trials=int(codes.size),
+            convergence_rate=float(conv.mean()),
+            outcomes={outcomes.NAMES[c]: int((codes == c).sum()) for c in np.unique(codes)},
+            median_steps=med("steps"),
+            median_rot_err_deg=med("rot_err_deg"),
+            median_trans_err_mm=med("trans_err_mm"),
+        )
+        h = headline[law]
+        fmt = lambda v, f: "–" if v is None else format(v, f)  # noqa: E731
+        rows.append(
+            f"| {law} | {h['convergence_rate']:.3f} | {np.mean(codes == outcomes.FEATURE_LOST):.3f} | "
+            f"{fmt(h['median_steps'], '.0f')} | {fmt(h['median_rot_err_deg'], '.3f')} / "
+            f"{fmt(h['median_trans_err_mm'], '.2f')} |"
+        )
+    report = (
+        f"# jvs compare\n\nThe same {headline[laws[0]]['n_trials']} trials for every law, each with its "
+        "default gains and its own stop rule (medians over the converged trials).\n\n"
+        "| law | converged | feature lost | median steps | median final error (° / mm) |\n|---|---|---|---|---|\n"
+        + "\n".join(rows)
+        + "\n"
+    )
+    _write_common(out, cfg, "compare", dict(laws=headline), report)
+    print(json.dumps(_finite_or_none(headline), indent=2))
+    print(f"wrote {out}")
+    return 0
+
+
+def _compare_args(p):
+    _config_args(p)
+    p.add_argument(
+        "--laws", required=True, help="comma-separated names of jvs.control.LAWS, e.g. taylor_ostrowski,ibvs,pbvs"
+    )
+
+
 COMMANDS = {
     c.name: c
     for c in (
         Command("run", "one closed-loop trial with trajectory and figures", _config_args, _cmd_run),
         Command("sweep", "Monte Carlo sweep over calibration errors", _config_args, _cmd_sweep),
+        Command("compare", "the same sweep for several control laws (--laws a,b,c)", _compare_args, _cmd_compare),
         Command("reproduce", "the paper's section 3 experiments on the simulated arm", _reproduce_args, _cmd_reproduce),
         Command("worst-case", "gradient search for the worst calibration error", _worst_case_args, _cmd_worst_case),
         Command("plot", "redraw the figures of a `jvs run` folder", _plot_args, _cmd_plot),

@@ -516,6 +516,8 @@ def parse_override(text: str) -> tuple[str, Any]:
 USES: dict[str, dict[str, frozenset | None]] = {
     "run": dict(camera=None, target=None, trial=None, loop=None, control=None, plant=None, output=None),
     "sweep": dict(camera=None, target=None, loop=None, control=None, plant=None, sweep=None, output=None),
+    # every law with its default gains: ``control`` holds one law's gains, so compare reads none
+    "compare": dict(camera=None, target=None, loop=None, plant=None, sweep=None, output=None),
     "reproduce": dict(loop=None, control=None, plant=None, output=None, trial=frozenset({"noise_px", "seed"})),
     "worst-case": dict(
         camera=None,
