@@ -2,6 +2,7 @@
 sets, and a map over lens distortion k1.
 
     python experiments/image_closed_loop.py floor --reps 64
+    python experiments/image_closed_loop.py trace --steps 150
     python experiments/image_closed_loop.py cost --trials 4 --steps 20
     python experiments/image_closed_loop.py sets --trials 200 --out /tmp/sets
     python experiments/image_closed_loop.py lens --trials 64 --out /tmp/lens
@@ -10,6 +11,9 @@ sets, and a map over lens distortion k1.
 estimator's d(T) and θ̂ from independent images, image mode (PSF 1 px, photometric noise 1 % and
 3 %, 8 bits) against the ideal model at the tracker's matched σ. This is where a fixed stop
 threshold must sit: d(T) never falls below its value at the goal.
+
+``trace``: d(T) and θ̂ along one trial with the loop's default stop rule (d(T) < 1 px), ideal and
+image mode: the trial that "timed out at d = 4.3 px".
 
 ``cost``: wall time per control step and trial of the paper's settings (32 samples per edge,
 arm plant), image mode against ideal, vmapped over ``--trials``.
@@ -41,7 +45,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jvs import config as cfgmod
-from jvs import epipolar, lie, loop, outcomes, paper, render
+from jvs import epipolar, lie, loop, outcomes, paper, render, tracking
 
 PSF = 1.0
 #: Tracker σ (px) per 1 % of photometric noise at PSF 1 px, 8 bits (docs/images.md, errors table,
@@ -163,6 +167,55 @@ def cmd_floor(args) -> str:
         f"pairs per row; image mode PSF {PSF} px, 8 bits.\n\n"
         "| samples per edge | camera | valid | d(T) median (px) | d p90 | d max | θ̂ median (°) | θ̂ p90 |\n"
         "|---|---|---|---|---|---|---|---|\n" + "\n".join(rows) + "\n"
+    )
+    return "".join(out)
+
+
+# --------------------------------------------------------------------------- trace
+
+
+def cmd_trace(args) -> str:
+    """One trial (configs/run_image.yaml's start and A_est, kinematic plant, the loop's default
+    stop rule d(T) < 1 px and θ̂ < 0.5°), ideal at σ = ``--sigma`` and image mode at ``--noise``:
+    d(T) and θ̂ every 10 steps."""
+    from jvs.plants.kinematic import KinematicPlant
+
+    out = [header(args)]
+    ideal = loop.default_scene(jnp.float32)
+    image = dataclasses.replace(
+        ideal, imaging=tracking.Imaging(render.RenderOptions.create(PSF, args.noise, quantize=True))
+    )
+    cfg = loop.LoopConfig(max_steps=args.steps, keep_trajectory=True)
+    trial = loop.make_trial(
+        [[450, 0, 330], [0, 520, 250], [0, 0, 1]],
+        start_rotvec=np.deg2rad([2.0, -3.0, 2.0]),
+        start_trans=(0.02, -0.01, 0.03),
+        seed=1,
+    )
+    run = jax.jit(loop.run_trial, static_argnums=(0,))
+    cols, names = [], []
+    for name, sc, npx in ((f"ideal σ={args.sigma}", ideal, args.sigma), (f"image noise {args.noise}", image, 0.0)):
+        r = run(KinematicPlant(), sc, dataclasses.replace(trial, noise_px=jnp.float32(npx)), cfg)
+        d = np.asarray(r.trajectory["d"])
+        th = np.rad2deg(np.asarray(r.trajectory["theta_est"]))
+        act = np.asarray(r.trajectory["active"])
+        names.append(
+            f"{name}: {outcomes.NAMES[int(r.outcome)]} after {int(r.steps)} steps, "
+            f"{float(r.rot_err_deg):.2f}° / {float(r.trans_err_mm):.1f} mm from the goal"
+        )
+        cols.append((d, th, act))
+    rows = []
+    for i in list(range(0, args.steps, 10)) + [args.steps - 1]:
+        cells = " | ".join(
+            f"{d[i]:.2f} | {th[i]:.2f}" if act[i] else f"({d[i]:.2f}) | ({th[i]:.2f})" for d, th, act in cols
+        )
+        rows.append(f"| {i} | {cells} |")
+    out.append(
+        "\n".join(f"* {n}" for n in names)
+        + "\n\nd(T) (px) and θ̂ (°) at a step; in parentheses once the trial has stopped.\n\n"
+        + f"| step | d, {names[0].split(':')[0]} | θ̂ | d, {names[1].split(':')[0]} | θ̂ |\n|---|---|---|---|---|\n"
+        + "\n".join(rows)
+        + "\n"
     )
     return "".join(out)
 
@@ -306,7 +359,7 @@ def cmd_lens(args) -> str:
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p = argparse.ArgumentParser(description=(__doc__ or "").split("\n")[0])
     sub = p.add_subparsers(dest="cmd", required=True)
     f = sub.add_parser("floor")
     f.add_argument("--reps", type=int, default=64)
@@ -314,6 +367,10 @@ def main(argv=None) -> int:
     f.add_argument("--noise", type=float, nargs="+", default=[0.01, 0.03])
     f.add_argument("--sigmas", type=float, nargs="+", default=[0.035, 0.1])
     f.add_argument("--seed", type=int, default=5)
+    t = sub.add_parser("trace")
+    t.add_argument("--steps", type=int, default=150)
+    t.add_argument("--noise", type=float, default=0.01)
+    t.add_argument("--sigma", type=float, default=0.035)
     c = sub.add_parser("cost")
     c.add_argument("--trials", type=int, default=4)
     c.add_argument("--steps", type=int, default=20)
@@ -332,7 +389,7 @@ def main(argv=None) -> int:
     le.add_argument("--out", default="")
     le.add_argument("--max-steps", type=int, default=600)
     args = p.parse_args(argv)
-    text = dict(floor=cmd_floor, cost=cmd_cost, sets=cmd_sets, lens=cmd_lens)[args.cmd](args)
+    text = dict(floor=cmd_floor, trace=cmd_trace, cost=cmd_cost, sets=cmd_sets, lens=cmd_lens)[args.cmd](args)
     print(text, flush=True)
     return 0
 

@@ -372,7 +372,7 @@ def main(argv=None) -> int:
     if argv and argv[0] == "_render":
         _render_main(argv[1], int(argv[2]), int(argv[3]), argv[4])
         return 0
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p = argparse.ArgumentParser(description=(__doc__ or "").splitlines()[0])
     sub = p.add_subparsers(dest="cmd", required=True)
     c = sub.add_parser("compare")
     c.add_argument("--poses", type=int, default=6)

@@ -315,7 +315,7 @@ def capture_table(trials: int, seed: int) -> str:
 
 
 def main(argv=None):
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p = argparse.ArgumentParser(description=(__doc__ or "").splitlines()[0])
     sub = p.add_subparsers(dest="cmd", required=True)
     e = sub.add_parser("errors")
     e.add_argument("--reps", type=int, default=20)

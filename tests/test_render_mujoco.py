@@ -16,7 +16,7 @@ import pytest
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "experiments"))
 
-import image_mujoco  # noqa: E402
+import image_mujoco  # noqa: E402  # pyright: ignore[reportMissingImports]
 
 from jvs import loop, render  # noqa: E402
 
