@@ -33,6 +33,8 @@ Classic laws (``docs/baselines.md``), each on pixels and ``a_est`` only:
   (``s = (c t_o, θu)``, the target point on a straight image path).
 * ``vs_2_5d``: 2-1/2-D visual servoing (Malis, Chaumette & Boudet 1999): a reference image point,
   the log depth ratio ``log(Z/Z*)`` and ``θu``.
+* ``pbvs_homography``, ``vs_2_5d_homography``: the same laws on a planar target, R, T and Z/Z*
+  from the Euclidean homography with ``a_est`` (:mod:`jvs.homography`); they need no estimate.
 
 Common options of the classic laws: constant or adaptive gain (ViSP's ``vpAdaptiveGain``,
 :func:`adaptive_gain`) and velocity saturation that scales the whole twist (:func:`saturate`).
@@ -47,7 +49,7 @@ from typing import Any, NamedTuple
 import jax
 import jax.numpy as jnp
 
-from jvs import lie, stability
+from jvs import homography, lie, stability
 from jvs.camera import Measurement
 from jvs.epipolar import Context, Estimate
 
@@ -405,20 +407,8 @@ class PBVSGains:
         return PBVSGains(jnp.asarray(1.0, dtype), jnp.asarray(z_goal, dtype), **_common_defaults(dtype), frame=frame)
 
 
-def pbvs_control(gains: PBVSGains, ctx: Context, current: Measurement, est: Estimate) -> jax.Array:
-    """PBVS from the loop's estimate (R̂ = exp(J(θu)) and the epipole direction, ``a_est`` only).
-
-    Args:
-      gains: PBVS gains.
-      ctx: the trial's context (``a_est``, goal image).
-      current: the current image.
-      est: the relative-orientation estimate (``estimator: essential`` is the calibrated
-        pipeline's R and t from E).
-
-    Returns:
-      (6,) commanded body twist ``(ω, v)`` of the tool frame.
-    """
-    theta_u, rot, trans, m1, m2, z1, z2 = _reconstruct(ctx, current, est, gains.z_goal)
+def _pbvs(gains: PBVSGains, theta_u, rot, trans, m1, m2, z1, z2) -> jax.Array:
+    """The PBVS twist from a reconstruction (see :func:`_reconstruct`)."""
     if gains.frame == "camera":
         t_cur = rot.T @ trans  # c*t_c expressed in the current frame: Ṫ = R v
         err = jnp.concatenate([trans, theta_u])
@@ -432,6 +422,46 @@ def pbvs_control(gains: PBVSGains, ctx: Context, current: Measurement, est: Esti
         # L_e⁻¹ e with L_e = [[−I, [c t_o]×], [0, I]] (L_θu ≈ I): v = −λ((c*t_o − c t_o) + [c t_o]× θu)
         unit = jnp.concatenate([theta_u, (o_goal - o_now) + jnp.cross(o_now, theta_u)])
     return _servo(gains, err, unit)
+
+
+def pbvs_control(gains: PBVSGains, ctx: Context, current: Measurement, est: Estimate) -> jax.Array:
+    """PBVS from the loop's estimate (R̂ = exp(J(θu)) and the epipole direction, ``a_est`` only).
+
+    Args:
+      gains: PBVS gains.
+      ctx: the trial's context (``a_est``, goal image).
+      current: the current image.
+      est: the relative-orientation estimate (``estimator: essential`` is the calibrated
+        pipeline's R and t from E).
+
+    Returns:
+      (6,) commanded body twist ``(ω, v)`` of the tool frame.
+    """
+    return _pbvs(gains, *_reconstruct(ctx, current, est, gains.z_goal))
+
+
+def _reconstruct_planar(ctx: Context, current: Measurement, z_goal):
+    """As :func:`_reconstruct`, from the Euclidean homography of a planar target
+    (:mod:`jvs.homography`), the scale from the assumed mean goal depth ``z_goal``."""
+    ones = jnp.ones_like(current.corners[:, :1])
+    m1 = jnp.concatenate([_normalised(ctx, ctx.goal.corners), ones], axis=1)
+    m2 = jnp.concatenate([_normalised(ctx, current.corners), ones], axis=1)
+    rot, trans, z1, rho = homography.relative_pose(m1, m2, z_goal)
+    return lie.so3_log(rot), rot, trans, m1, m2, z1, rho * z1
+
+
+def pbvs_homography_control(gains: PBVSGains, ctx: Context, current: Measurement, est: Estimate) -> jax.Array:
+    """PBVS on a planar target, the pose from the homography with ``a_est`` (no estimator runs).
+
+    Args:
+      gains: PBVS gains (``z_goal``: the assumed mean depth of the corners from the goal camera).
+      ctx, current: the trial's context and the current image (≥ 4 coplanar corners).
+      est: unused.
+
+    Returns:
+      (6,) commanded body twist ``(ω, v)`` of the tool frame.
+    """
+    return _pbvs(gains, *_reconstruct_planar(ctx, current, gains.z_goal))
 
 
 # --------------------------------------------------------------------------- 2-1/2-D visual servoing
@@ -468,6 +498,29 @@ class VS25DGains:
         return VS25DGains(jnp.asarray(1.0, dtype), jnp.asarray(z_goal, dtype), **_common_defaults(dtype))
 
 
+def _vs_2_5d(gains: VS25DGains, theta_u, m1, m2, rho) -> jax.Array:
+    """The 2-1/2-D twist from θu (3,), the rays (N, 3) and the depth ratios ρ = Z/Z* (N,)."""
+    i = gains.ref_point
+    if i >= m1.shape[0]:
+        raise ValueError(f"ref_point {i} is not a corner index (the target has {m1.shape[0]})")
+    rho_i = rho[i]
+    x, y = m2[i, 0], m2[i, 1]
+    log_rho = jnp.log(jnp.where(rho_i > 0, rho_i, jnp.ones_like(rho_i)))
+    e_v = jnp.stack([x - m1[i, 0], y - m1[i, 1], log_rho])
+    err = jnp.concatenate([e_v, theta_u])
+    z = rho_i * gains.z_goal
+    one, zero = jnp.ones_like(x), jnp.zeros_like(x)
+    # L_v⁻¹ in closed form: L_v = (1/Z) [[−1, 0, x], [0, −1, y], [0, 0, −1]] is its own inverse up to Z².
+    l_v_inv = z * jnp.stack([jnp.stack([-one, zero, -x]), jnp.stack([zero, -one, -y]), jnp.stack([zero, zero, -one])])
+    l_vw = jnp.stack(
+        [jnp.stack([x * y, -(1 + x * x), y]), jnp.stack([1 + y * y, -x * y, -x]), jnp.stack([-y, x, zero])]
+    )
+    # for unit gain: ω = −θu, v = −L_v⁻¹ (e_v − L_vω θu); _servo multiplies by −λ
+    unit = jnp.concatenate([theta_u, l_v_inv @ (e_v - l_vw @ theta_u)])
+    # a depth ratio ≤ 0 is a failed triangulation: a non-finite twist, which the loop ends as DEGENERATE
+    return _servo(gains, err, jnp.where(rho_i > 0, unit, jnp.full_like(unit, jnp.nan)))
+
+
 def vs_2_5d_control(gains: VS25DGains, ctx: Context, current: Measurement, est: Estimate) -> jax.Array:
     """2-1/2-D visual servoing: ``e = (x − x*, y − y*, log ρ, θu)`` of a reference point.
 
@@ -480,28 +533,20 @@ def vs_2_5d_control(gains: VS25DGains, ctx: Context, current: Measurement, est: 
     Returns:
       (6,) commanded body twist ``(ω, v)`` of the tool frame.
     """
-    theta_u, rot, _, m1, m2, z1, z2 = _reconstruct(ctx, current, est, jnp.ones_like(gains.z_goal))
-    i = gains.ref_point
-    if i >= m1.shape[0]:
-        raise ValueError(f"ref_point {i} is not a corner index (the target has {m1.shape[0]})")
-    safe = lambda x: jnp.where(jnp.abs(x) > 1e-30, x, jnp.ones_like(x))  # noqa: E731
-    rho = z2[i] / safe(z1[i])
-    x, y = m2[i, 0], m2[i, 1]
-    log_rho = jnp.log(jnp.where(rho > 0, rho, jnp.ones_like(rho)))
-    e_v = jnp.stack([x - m1[i, 0], y - m1[i, 1], log_rho])
-    err = jnp.concatenate([e_v, theta_u])
-    z = rho * gains.z_goal
-    one, zero = jnp.ones_like(x), jnp.zeros_like(x)
-    # L_v⁻¹ in closed form: L_v = (1/Z) [[−1, 0, x], [0, −1, y], [0, 0, −1]] is its own inverse up to Z².
-    l_v_inv = z * jnp.stack([jnp.stack([-one, zero, -x]), jnp.stack([zero, -one, -y]), jnp.stack([zero, zero, -one])])
-    l_vw = jnp.stack(
-        [jnp.stack([x * y, -(1 + x * x), y]), jnp.stack([1 + y * y, -x * y, -x]), jnp.stack([-y, x, zero])]
-    )
-    # for unit gain: ω = −θu, v = −L_v⁻¹ (e_v − L_vω θu); _servo multiplies by −λ
-    unit = jnp.concatenate([theta_u, l_v_inv @ (e_v - l_vw @ theta_u)])
-    # a depth ratio ≤ 0 is a failed triangulation: a non-finite twist, which the loop ends as DEGENERATE
-    ok = rho > 0
-    return _servo(gains, err, jnp.where(ok, unit, jnp.full_like(unit, jnp.nan)))
+    theta_u, _, _, m1, m2, z1, z2 = _reconstruct(ctx, current, est, jnp.ones_like(gains.z_goal))
+    safe = jnp.where(jnp.abs(z1) > 1e-30, z1, jnp.ones_like(z1))
+    return _vs_2_5d(gains, theta_u, m1, m2, z2 / safe)
+
+
+def vs_2_5d_homography_control(gains: VS25DGains, ctx: Context, current: Measurement, est: Estimate) -> jax.Array:
+    """2-1/2-D visual servoing as Malis et al. (1999) built it: R and ρ = Z/Z* from the
+    homography of a planar target with ``a_est`` (:mod:`jvs.homography`); no estimator runs.
+
+    Returns:
+      (6,) commanded body twist ``(ω, v)`` of the tool frame.
+    """
+    theta_u, _, _, m1, m2, z1, z2 = _reconstruct_planar(ctx, current, gains.z_goal)
+    return _vs_2_5d(gains, theta_u, m1, m2, z2 / z1)
 
 
 # --------------------------------------------------------------------------- registry
@@ -559,4 +604,11 @@ LAWS: dict[str, Law] = {
     ),
     "pbvs": Law(pbvs_control, PBVSGains, PBVSGains.default),
     "vs_2_5d": Law(vs_2_5d_control, VS25DGains, VS25DGains.default, stop=stop_feature),
+    # planar targets: the pose from the homography, computed by the law itself (no estimator)
+    "pbvs_homography": Law(
+        pbvs_homography_control, PBVSGains, PBVSGains.default, needs_estimate=False, stop=stop_feature
+    ),
+    "vs_2_5d_homography": Law(
+        vs_2_5d_homography_control, VS25DGains, VS25DGains.default, needs_estimate=False, stop=stop_feature
+    ),
 }

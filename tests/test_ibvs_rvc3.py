@@ -79,6 +79,24 @@ def test_ibvs_retreats_without_bound_at_pi(rvc3_runs):
     assert float(r.rot_err_deg) > 170.0  # and no rotation to speak of
 
 
+def test_pbvs_from_the_homography_neither_retreats_nor_stalls():
+    """PBVS (camera frame) on the same square: a straight camera path, converged at 2 rad and π."""
+    scene = rvc3_scene()
+    gains = dataclasses.replace(control.PBVSGains.default(F64, z_goal=1.0), k=jnp.asarray(0.08, F64))
+    trials = _stack(
+        [
+            loop.make_trial(scene.camera.a, start_rotvec=(0, 0, th), start_trans=(0, 0, -2.0), gains=gains, dtype=F64)
+            for th in (2.0, np.pi)
+        ]
+    )
+    cfg = loop.LoopConfig(law="pbvs_homography", dt=1.0, max_steps=150, stop_feature_px=0.5, keep_trajectory=True)
+    r = jax.jit(loop.run_batch)(KinematicPlant(), scene, trials, cfg)
+    for k in range(2):
+        z = np.asarray(r.trajectory["tool_trans"])[k, : int(r.steps[k]), 2]
+        assert int(r.outcome[k]) == outcomes.CONVERGED and float(r.rot_err_deg[k]) < 0.1
+        assert np.all(np.diff(z) > -1e-9)  # never away from the target
+
+
 def test_paper_law_stalls_at_pi_and_converges_from_3_rad():
     scene = loop.default_scene(F64)
     trials = _stack(

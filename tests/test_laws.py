@@ -252,3 +252,67 @@ def test_point_targets_run_with_image_based_laws_only():
     targets.check_for_estimator(cloud, "essential", False, 8)  # 10 points in 3-D: fine
     with pytest.raises(ValueError, match=r"\(N, 3\) array with N ≥ 3"):
         targets.points([[0.0, 0.0, 1.0]])
+
+
+# --------------------------------------------------------------------------- planar targets: the homography
+
+
+def test_homography_recovers_pose_depths_and_ratios(rng):
+    from jvs import homography
+
+    for _ in range(4):
+        rot = lie.so3_exp(jnp.asarray(rng.normal(size=3) * 0.4))
+        trans = jnp.asarray(rng.normal(size=3) * 0.2)
+        tilt = lie.so3_exp(jnp.asarray([0.2, -0.1, 0.0], F64))
+        p1 = jnp.asarray(np.c_[rng.uniform(-0.3, 0.3, (6, 2)), np.zeros(6)]) @ tilt.T + jnp.asarray([0.0, 0.0, 1.0])
+        p2 = (p1 - trans) @ rot  # Rᵀ(P1 − T), row-wise
+        r, t, z1, rho = homography.relative_pose(p1 / p1[:, 2:], p2 / p2[:, 2:], jnp.mean(p1[:, 2]))
+        np.testing.assert_allclose(r, rot, atol=1e-10)
+        np.testing.assert_allclose(t, trans, atol=1e-10)
+        np.testing.assert_allclose(z1, p1[:, 2], rtol=1e-10)
+        np.testing.assert_allclose(rho, p2[:, 2] / p1[:, 2], rtol=1e-10)
+    with pytest.raises(ValueError, match="at least 4 points"):
+        homography.euclidean_homography(jnp.ones((3, 3)), jnp.ones((3, 3)))
+
+
+@pytest.fixture(scope="module")
+def planar_setting():
+    tilt = np.asarray(lie.so3_exp(jnp.asarray([0.15, 0.1, 0.0], F64)))
+    pts = np.c_[np.random.default_rng(5).uniform(-0.12, 0.12, (6, 2)), np.zeros(6)] @ tilt.T
+    scene = dataclasses.replace(loop.default_scene(F64), target=targets.points(pts, dtype=F64))
+    samples = scene.target.edge_samples(2)
+    goal = cam.observe(scene.camera, scene.goal_camera, scene.target.corners, samples, jax.random.PRNGKey(0), 0.0)
+    ctx = ep.make_context(scene.camera.a, goal)
+    rel = lie.Pose(lie.so3_exp(jnp.asarray([0.15, -0.25, 0.2], F64)), jnp.asarray([0.03, -0.02, 0.04], F64))
+    return scene, samples, ctx, rel
+
+
+@pytest.mark.parametrize("frame", control.PBVS_FRAMES)
+def test_pbvs_homography_decays_its_error(planar_setting, frame):
+    pts = _goal_points(planar_setting)
+    gains = control.PBVSGains.default(F64, frame=frame)
+    gains = dataclasses.replace(gains, k=jnp.asarray(LAMBDA, F64), z_goal=jnp.mean(pts[:, 2]), ref_point=2)
+
+    def features(r):
+        if frame == "camera":
+            return jnp.concatenate([r.trans, lie.so3_log(r.rot)])
+        return jnp.concatenate([r.inverse().apply(pts[2:3])[0] - pts[2], lie.so3_log(r.rot)])
+
+    e, de = _flow(control.pbvs_homography_control, gains, planar_setting, features)
+    np.testing.assert_allclose(de, -LAMBDA * e, rtol=1e-4, atol=1e-9)
+
+
+def test_2_5d_homography_decays_its_error(planar_setting):
+    pts = _goal_points(planar_setting)
+    gains = dataclasses.replace(control.VS25DGains.default(F64), k=jnp.asarray(LAMBDA, F64), z_goal=pts[1, 2])
+    gains = dataclasses.replace(gains, ref_point=1)
+
+    def features(r):
+        p = r.inverse().apply(pts[1:2])[0]
+        return jnp.concatenate(
+            [p[:2] / p[2] - pts[1, :2] / pts[1, 2], jnp.log(p[2] / pts[1, 2])[None], lie.so3_log(r.rot)]
+        )
+
+    e, de = _flow(control.vs_2_5d_homography_control, gains, planar_setting, features)
+    np.testing.assert_allclose(de, -LAMBDA * e, rtol=1e-4, atol=1e-9)
+    assert not control.LAWS["vs_2_5d_homography"].needs_estimate
