@@ -18,6 +18,7 @@ import pytest
 
 mvtb = pytest.importorskip("machinevisiontoolbox")
 sm = pytest.importorskip("spatialmath")
+VisualServo = pytest.importorskip("machinevisiontoolbox.VisualServo")
 
 from test_ibvs_rvc3 import rvc3_scene  # noqa: E402
 
@@ -29,8 +30,6 @@ STEPS = 60
 
 
 def test_ibvs_matches_machinevision_toolbox(monkeypatch):
-    from machinevisiontoolbox import VisualServo
-
     se3 = sm.SE3
     monkeypatch.setattr(VisualServo.SE3, "Delta", staticmethod(lambda v: se3.Exp(np.r_[v[:3], v[3:]])), raising=True)
     camera = mvtb.CentralCamera(f=800 / 1e5, rho=1e-5, imagesize=1000, pp=(500, 500))
