@@ -50,10 +50,12 @@ def _peak_memory() -> str:
     return f"{resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**10:.0f} MiB (process max RSS)"
 
 
-def make_inputs(plant_kind: str, batch: int, dtype, samples: int, steps: int, physics_dt: float = 0.002):
+def make_inputs(
+    plant_kind: str, batch: int, dtype, samples: int, steps: int, physics_dt: float = 0.002, integrator: str = "euler"
+):
     cfg = cfgmod.from_dict(
         dict(
-            plant=dict(kind=plant_kind, physics_dt=physics_dt),
+            plant=dict(kind=plant_kind, physics_dt=physics_dt, integrator=integrator),
             # early_exit as the pre-refactor config's default (a while_loop; the stop rule is off,
             # so every trial still runs every step)
             loop=dict(samples_per_edge=samples, stop_d_px=0.0, stop_theta_deg=0.0, max_steps=steps, early_exit=True),
@@ -64,8 +66,8 @@ def make_inputs(plant_kind: str, batch: int, dtype, samples: int, steps: int, ph
     return setup.plant, setup.scene, trials, setup.loop
 
 
-def bench_jvs(plant_kind, batch, dtype, samples, steps, repeats, physics_dt=0.002, shard=False):
-    plant, scene, trials, lcfg = make_inputs(plant_kind, batch, dtype, samples, steps, physics_dt)
+def bench_jvs(plant_kind, batch, dtype, samples, steps, repeats, physics_dt=0.002, shard=False, integrator="euler"):
+    plant, scene, trials, lcfg = make_inputs(plant_kind, batch, dtype, samples, steps, physics_dt, integrator)
     if shard and batch % len(jax.devices()) == 0:  # split the batch axis over every device
         mesh = jax.sharding.Mesh(np.array(jax.devices()), ("batch",))
         trials = jax.device_put(trials, jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("batch")))
@@ -126,6 +128,12 @@ def main(argv=None):
     p.add_argument("--samples", type=int, default=8, help="samples per edge")
     p.add_argument("--repeats", type=int, default=3)
     p.add_argument("--physics-dt", type=float, default=0.002, help="MJX physics timestep (s); period 0.04 s")
+    p.add_argument(
+        "--soa",
+        action="store_true",
+        help="the struct-of-arrays estimator (jvs.soa) in place of the reference 'vanishing' (forward only)",
+    )
+    p.add_argument("--integrator", default="euler", help="MJX integrator (euler, implicitfast, rk4)")
     p.add_argument("--numpy", type=int, default=0, help="trials of the NumPy baseline (0: skip)")
     p.add_argument(
         "--all-cores",
@@ -133,12 +141,17 @@ def main(argv=None):
         help="one CPU device per core, the batch split over them (XLA CPU may deadlock: BENCHMARKS.md)",
     )
     args = p.parse_args(argv)
+    if args.soa:  # the loop looks its estimator up by name at trace time
+        from jvs import epipolar, soa
+
+        epipolar.ESTIMATORS["vanishing"] = soa.ESTIMATOR
     if args.all_cores:
         jax.config.update("jax_num_cpu_devices", os.cpu_count())
     if "f64" in args.dtypes:
         jax.config.update("jax_enable_x64", True)
     dev = _device_name()
-    print(f"JAX {jax.__version__}, {dev}; {args.steps} steps, {args.samples} samples/edge\n", flush=True)
+    est = "struct-of-arrays estimator (jvs.soa)" if args.soa else "reference estimator"
+    print(f"JAX {jax.__version__}, {dev}; {args.steps} steps, {args.samples} samples/edge; {est}\n", flush=True)
     base = bench_numpy(args.numpy, args.samples, args.steps) if args.numpy else None
     if base:
         print(f"NumPy per-trial loop: {base:.3g} trial-steps/s on CPU ({os.cpu_count()} cores)\n", flush=True)
@@ -152,7 +165,15 @@ def main(argv=None):
             for b in args.batches:
                 try:
                     comp, rate = bench_jvs(
-                        plant_kind, b, dtype, args.samples, args.steps, args.repeats, args.physics_dt, args.all_cores
+                        plant_kind,
+                        b,
+                        dtype,
+                        args.samples,
+                        args.steps,
+                        args.repeats,
+                        args.physics_dt,
+                        args.all_cores,
+                        args.integrator,
                     )
                 except Exception as e:  # noqa: BLE001 - report OOM and go on
                     print(f"| {dev} | {plant_kind} | {dt_name} | {b} | failed: {type(e).__name__} | | | ", flush=True)

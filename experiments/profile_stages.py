@@ -13,7 +13,7 @@ import jax.numpy as jnp
 
 from jvs import camera as cam
 from jvs import epipolar as ep
-from jvs import lie, loop
+from jvs import lie, loop, soa
 
 
 def main(argv=None):
@@ -21,6 +21,7 @@ def main(argv=None):
     p.add_argument("--batch", type=int, default=4096)
     p.add_argument("--samples", type=int, default=8)
     p.add_argument("--cost", action="store_true", help="also XLA's FLOP and byte counts per trial-step")
+    p.add_argument("--only", nargs="*", default=None, help="stage names containing any of these words")
     args = p.parse_args(argv)
     # full-precision products, as jvs.loop.run_trial traces these stages (lie.full_precision)
     jax.config.update("jax_default_matmul_precision", "highest")
@@ -40,6 +41,10 @@ def main(argv=None):
     h = jax.jit(hinf)(vc, vt)
     f = jax.jit(jax.vmap(ep.fundamental_matrix))(m1.corners, m2.corners)
     ctxs = jax.jit(jax.vmap(lambda g: ep.make_context(a, g, tg.lines_by_direction)))(m1)
+
+    def last(x):
+        return jnp.moveaxis(x, 0, -1)
+
     stages = {
         "imaging (projection + noise)": (observe, (keys,)),
         "vanishing points": (vps, (m2.edge_samples,)),
@@ -52,6 +57,18 @@ def main(argv=None):
         ),
         "goal context (once per trial)": (jax.vmap(lambda g: ep.make_context(a, g, tg.lines_by_direction)), (m1,)),
         "whole estimate (context given)": (jax.vmap(ep.estimate_vanishing), (ctxs, m2, keys)),
+        # struct-of-arrays forms (jvs.soa): inputs already batch-last, except the whole estimate,
+        # which moves the batch axis itself (as it does inside the loop)
+        "SoA vanishing points": (
+            lambda s, c, ci: soa.vanishing_points(s, tg.lines_by_direction, c, ci),
+            (last(m2.edge_samples), last(jnp.broadcast_to(cond, (b, 3, 3))), last(jnp.broadcast_to(a, (b, 3, 3)))),
+        ),
+        "SoA F (eight-point)": (soa.fundamental_matrix, (last(m1.corners), last(m2.corners))),
+        "SoA H∞ DLT": (
+            lambda x, y, c, ci: soa.h_infinity(x, y, c, ci),
+            (last(vc), last(vt), last(jnp.broadcast_to(cond, (b, 3, 3))), last(jnp.broadcast_to(a, (b, 3, 3)))),
+        ),
+        "SoA whole estimate (context given)": (jax.vmap(soa.estimate_vanishing), (ctxs, m2, keys)),
     }
     print(f"batch {b}, {args.samples} samples/edge, JAX {jax.__version__} on {jax.devices()[0].device_kind}\n")
     print(
@@ -59,6 +76,8 @@ def main(argv=None):
         + (" FLOP | bytes accessed |\n|---|---|---|---|---|" if args.cost else "\n|---|---|---|")
     )
     for name, (fn, xs) in stages.items():
+        if args.only and not any(w in name for w in args.only):
+            continue
         fn = jax.jit(fn)
         extra = ""
         if args.cost:
