@@ -91,8 +91,11 @@ def test_estimates_move_with_the_pose(case):
     assert np.std(np.asarray(new.d)) > 1.0
 
 
-def test_unbatched_context_and_scan(case):
-    """The vmap rule broadcasts an unbatched context; under ``lax.scan`` (as in the loop) too."""
+def test_unbatched_context_and_scan(scene64):
+    """The vmap rule broadcasts an unbatched context; under ``lax.scan`` (as in the loop) too.
+    (float64 only: one more compile of the struct-of-arrays estimator.)"""
+    ctx, cur = _batch(scene64, jnp.float64)
+    case = dict(ctx=ctx, cur=cur, dtype=jnp.float64)
     ctx0 = jax.tree.map(lambda x: x[0], case["ctx"])
     cur = case["cur"]
     ref = jax.jit(jax.vmap(lambda c: ep.estimate_vanishing(ctx0, c, KEY)))(cur)
@@ -111,11 +114,11 @@ def test_unbatched_context_and_scan(case):
 
 
 def test_single_example_is_the_reference(case):
-    """Without vmap the function is the reference itself (bitwise)."""
+    """Without vmap the function is the reference itself (bitwise, same compiled program)."""
     ctx0 = jax.tree.map(lambda x: x[0], case["ctx"])
     cur0 = jax.tree.map(lambda x: x[0], case["cur"])
-    a = soa.estimate_vanishing(ctx0, cur0, KEY)
-    b = ep.estimate_vanishing(ctx0, cur0, KEY)
+    a = jax.jit(soa.estimate_vanishing)(ctx0, cur0, KEY)
+    b = jax.jit(ep.estimate_vanishing)(ctx0, cur0, KEY)
     for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b), strict=True):
         np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
 
@@ -130,8 +133,8 @@ def test_null_vector_against_nullspace(rows):
     d[2] = 0.0  # zero matrix: a unit vector all the same
     d[3] *= np.logspace(0, -6, k)  # graded columns
     d = jnp.asarray(d)
-    ref = jax.vmap(nullspace.smallest_right_singular_vector)(d)
-    new = soa.smallest_right_singular_vector(jnp.moveaxis(d, 0, -1)).T
+    ref = jax.jit(jax.vmap(nullspace.smallest_right_singular_vector))(d)
+    new = jax.jit(soa.smallest_right_singular_vector)(jnp.moveaxis(d, 0, -1)).T
     np.testing.assert_allclose(np.linalg.norm(np.asarray(new), axis=1), 1.0, rtol=1e-12)
     np.testing.assert_allclose(np.asarray(new), np.asarray(ref), atol=1e-9)
     # and it is the null direction: ‖D v‖ is D's smallest singular value
