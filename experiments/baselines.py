@@ -119,6 +119,42 @@ def cmd_run(args) -> None:
     print(json.dumps(info))
 
 
+def cmd_paths(args) -> None:
+    """Camera path length over the straight-line distance to the goal camera, for the first
+    ``--trials`` trials of the random table (the same draws)."""
+    os.makedirs(args.out, exist_ok=True)
+    scene = loop.default_scene()
+    name = args.law
+    law, est, make = LAWS[name]
+    gains = make()
+    info_path = os.path.join(args.out, f"{name}.json")
+    if name != "taylor_ostrowski":
+        gains = _with_rate(gains, json.load(open(info_path))["k"])  # the tuned λ of `run`
+    trials, _ = sampling.sample(TABLE, scene, args.trials, seed=args.seed, gains=gains)
+    cfg = loop.LoopConfig(law=law, estimator=est, max_steps=args.steps, keep_trajectory=True)
+    t0 = time.time()
+    r = jax.jit(loop.run_batch)(KinematicPlant(), scene, trials, cfg)
+    # the camera centre: tool position + tool rotation · the camera's position in the tool frame
+    mount_t = -np.einsum("nji,nj->ni", np.asarray(trials.calibration.r_tilde), np.asarray(trials.calibration.t_tilde))
+    rot = np.asarray(r.trajectory["tool_rot"], np.float64)  # (n, steps, 3, 3)
+    cam_pos = np.asarray(r.trajectory["tool_trans"], np.float64) + np.einsum("nsij,nj->nsi", rot, mount_t)
+    goal_cam = np.asarray(scene.goal_camera.trans, np.float64)
+    active = np.asarray(r.trajectory["active"])
+    seg = np.linalg.norm(np.diff(cam_pos, axis=1), axis=2) * active[:, 1:]
+    ratio = seg.sum(axis=1) / np.linalg.norm(cam_pos[:, 0] - goal_cam, axis=1)
+    conv = np.asarray(r.outcome) == outcomes.CONVERGED
+    out = dict(
+        law=name,
+        n=int(conv.size),
+        converged=int(conv.sum()),
+        seconds=time.time() - t0,
+        path_ratio_median=float(np.median(ratio[conv])) if conv.any() else None,
+        path_ratio_p90=float(np.percentile(ratio[conv], 90)) if conv.any() else None,
+    )
+    json.dump(out, open(os.path.join(args.out, f"{name}_paths.json"), "w"), indent=1)
+    print(json.dumps(out))
+
+
 def _row(m: dict, prefix: str, sel=None) -> dict:
     code = m[f"{prefix}outcome"] if sel is None else m[f"{prefix}outcome"][sel]
     pick = (lambda k: m[f"{prefix}{k}"]) if sel is None else (lambda k: m[f"{prefix}{k}"][sel])
@@ -201,8 +237,14 @@ def main(argv=None):
     r.add_argument("--out", default="runs/baselines")
     q = sub.add_parser("report")
     q.add_argument("--out", default="runs/baselines")
+    w = sub.add_parser("paths", help="camera path length / straight distance (after `run`, for its tuned λ)")
+    w.add_argument("--law", choices=list(LAWS), required=True)
+    w.add_argument("--trials", type=int, default=256)
+    w.add_argument("--steps", type=int, default=400)
+    w.add_argument("--seed", type=int, default=0)
+    w.add_argument("--out", default="runs/baselines")
     args = p.parse_args(argv)
-    cmd_run(args) if args.cmd == "run" else cmd_report(args)
+    {"run": cmd_run, "report": cmd_report, "paths": cmd_paths}[args.cmd](args)
 
 
 if __name__ == "__main__":
