@@ -120,7 +120,7 @@ def bench_numpy(n_trials, samples, steps):
 
 
 def main(argv=None):
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p = argparse.ArgumentParser(description=(__doc__ or "").splitlines()[0])
     p.add_argument("--plants", nargs="+", default=["kinematic"], choices=cfgmod.PLANTS)
     p.add_argument("--batches", nargs="+", type=int, default=[1, 1024, 16384])
     p.add_argument("--dtypes", nargs="+", default=["f32"], choices=["f32", "f64"])

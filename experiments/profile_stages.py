@@ -17,7 +17,7 @@ from jvs import lie, loop, soa
 
 
 def main(argv=None):
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p = argparse.ArgumentParser(description=(__doc__ or "").splitlines()[0])
     p.add_argument("--batch", type=int, default=4096)
     p.add_argument("--samples", type=int, default=8)
     p.add_argument("--cost", action="store_true", help="also XLA's FLOP and byte counts per trial-step")
@@ -82,7 +82,7 @@ def main(argv=None):
         extra = ""
         if args.cost:
             ca = fn.lower(*xs).compile().cost_analysis()
-            ca = ca[0] if isinstance(ca, (list, tuple)) else ca
+            ca = (ca[0] if isinstance(ca, (list, tuple)) else ca) or {}
             extra = f" {ca['flops'] / b:.3g} | {ca['bytes accessed'] / b:.3g} |"
         jax.block_until_ready(fn(*xs))
         t0 = time.perf_counter()
