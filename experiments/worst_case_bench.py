@@ -27,6 +27,7 @@ import json
 import os
 import platform
 import time
+from typing import Any
 
 import jax
 import jax.numpy as jnp
@@ -58,7 +59,7 @@ def bench(args) -> dict:
     )
     runs = []
     for seed in range(args.seeds):
-        row = dict(seed=seed, load_before=os.getloadavg()[0])
+        row: dict[str, Any] = dict(seed=seed, load_before=os.getloadavg()[0])
         order = ("gradient", "random") if seed % 2 == 0 else ("random", "gradient")
         for method in order:
             jax.clear_caches()
@@ -182,7 +183,7 @@ def ablation(args) -> None:
 
 
 def main() -> None:
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p = argparse.ArgumentParser(description=(__doc__ or "").split("\n\n")[0])
     p.add_argument("--seeds", type=int, default=5)
     p.add_argument("--budget", type=float, default=40.0, help="seconds per method and seed")
     p.add_argument("--steps", type=int, default=50, help="horizon (control steps)")

@@ -1,7 +1,7 @@
 """Issue 14's Lyapunov finding: L rising inside Theorem 1's set at γ below the computed γ bound.
 
 1. Reproduce: maximise ``lyapunov_growth`` (the worst relative growth rate of L, eq 12) inside the
-   PD set with the loop's L evaluated as the paper writes it, ``2(3 − tr R) + γ‖T‖²``, in float32
+   PD set and below the γ bound (``within_gamma_bound``: where the local theorem promises L̇ < 0) with the loop's L evaluated as the paper writes it, ``2(3 − tr R) + γ‖T‖²``, in float32
    (configs/worst_case.yaml: oracle estimator, kinematic plant, 50 steps of 0.04 s, γ = 1).
 2. At the point found, tell the three suspects apart:
 
@@ -70,10 +70,16 @@ def rises(lyap):
 
 
 def main() -> None:
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p = argparse.ArgumentParser(description=(__doc__ or "").split("\n\n")[0])
     p.add_argument("--starts", type=int, default=16)
     p.add_argument("--iterations", type=int, default=40)
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument(
+        "--anywhere-gamma",
+        action="store_true",
+        dest="anywhere_gamma",
+        help="do not require γ below the eq-14 bound (the theorem then promises nothing for γ = 1)",
+    )
     args = p.parse_args()
     print(f"{platform.node()}: {os.cpu_count()} CPUs, JAX {jax.__version__} {jax.devices()[0].platform}", flush=True)
 
@@ -82,7 +88,11 @@ def main() -> None:
     setup, base = _setup(jnp.float32)
     lcfg = worst_case.search_loop_config(setup.loop)
     settings = worst_case.SearchSettings(
-        objective="lyapunov_growth", n_starts=args.starts, iterations=args.iterations, learning_rate=0.3
+        objective="lyapunov_growth",
+        n_starts=args.starts,
+        iterations=args.iterations,
+        learning_rate=0.3,
+        within_gamma_bound=not args.anywhere_gamma,
     )
     res = worst_case.search(setup.plant, setup.scene, base, lcfg, settings, seed=args.seed)
     stability.lyapunov = _FROBENIUS
@@ -106,6 +116,7 @@ def main() -> None:
             lyap = jax.vmap(lambda r, t: fn(lie.Pose(r, t), 1.0))(rel.rot, rel.trans)
             n, first = rises(lyap)
             print(f"   {jnp.dtype(dtype).name:8s} {name:20s}: {n:3d} of {lyap.shape[0] - 1} steps, first {first}")
+    assert rel64 is not None
     theta = np.asarray(jax.vmap(lie.rotation_angle)(rel64.rot))
     print(f"   θ at the last step: {theta[-1]:.2e} rad, ‖T‖: {np.linalg.norm(np.asarray(rel64.trans[-1])):.2e} m")
 

@@ -53,7 +53,7 @@ def gradients(dtype, z64: np.ndarray, steps: int, horizons: np.ndarray):
 
 
 def main() -> None:
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p = argparse.ArgumentParser(description=(__doc__ or "").split("\n\n")[0])
     p.add_argument("--points", type=int, default=16)
     p.add_argument("--max-steps", type=int, default=300, dest="max_steps")
     p.add_argument("--seed", type=int, default=0)
@@ -61,9 +61,10 @@ def main() -> None:
     print(f"{platform.node()}: {os.cpu_count()} CPUs, JAX {jax.__version__} {jax.devices()[0].platform}", flush=True)
     horizons = np.array([k for k in (25, 50, 75, 100, 150, 200, 250, 300, 400, 600) if k < args.max_steps])
     horizons = np.append(horizons, args.max_steps - 1)  # the trajectory holds the poses before each step
-    a = cfgmod.build_scene(cfgmod.from_dict({}), jnp.float64).camera.a
+    scene = cfgmod.build_scene(cfgmod.from_dict({}), jnp.float64)
     settings = worst_case.SearchSettings(n_starts=args.points)
-    x = worst_case._draw(jax.random.PRNGKey(args.seed), args.points, 0.5, a, settings)
+    cons = worst_case._constraints(settings, scene, None, 1.0)
+    x = worst_case._draw(jax.random.PRNGKey(args.seed), args.points, 0.5, jnp.float64, settings, cons)
     z = np.asarray(settings.bounds.half_widths(jnp.float64) * x)
     v64, g64 = gradients(jnp.float64, z, args.max_steps, horizons)
     v32, g32 = gradients(jnp.float32, z, args.max_steps, horizons)

@@ -132,6 +132,9 @@ class SearchSettings:
       constraint: one of :data:`CONSTRAINTS` (Theorem 1's set; see the module docstring).
       optimizer: one of :data:`OPTIMIZERS`.
       margin_floor: the set searched is ``λmin(sym(R̃Ã)) ≥ margin_floor`` (> 0 keeps it open).
+      within_gamma_bound: also require the loop's γ (``cfg.gamma``) below the corrected eq-14
+        bound (:func:`gamma_bound_of`, with a 5 % margin): the set where the local theorem
+        promises L̇ < 0 for the L the loop measures.
       penalty_weight: weight of the squared violation for ``constraint="penalty"``.
       start_scale: starts are uniform in ``start_scale`` times the box, in (0, 1].
       bounds: the box.
@@ -146,6 +149,7 @@ class SearchSettings:
     constraint: str = "project"
     optimizer: str = "ascent"
     margin_floor: float = 1e-3
+    within_gamma_bound: bool = False
     penalty_weight: float = 1e3
     start_scale: float = 0.5
     bounds: Bounds = Bounds()
@@ -172,6 +176,7 @@ class SearchSettings:
         need("margin_floor", num(self.margin_floor) and 0 <= self.margin_floor < 1, "a number in [0, 1)")
         need("penalty_weight", num(self.penalty_weight) and self.penalty_weight > 0, "a number > 0")
         need("start_scale", num(self.start_scale) and 0 < self.start_scale <= 1, "a number in (0, 1]")
+        need("within_gamma_bound", isinstance(self.within_gamma_bound, bool), "true or false")
         if not isinstance(self.bounds, Bounds):
             raise ValueError(f"bounds must be a Bounds, got {type(self.bounds).__name__}")
 
@@ -253,6 +258,7 @@ class _Aux(NamedTuple):
     margin: jax.Array
     outcome: jax.Array
     nonfinite: jax.Array
+    feasible: jax.Array
 
 
 _TRACES = {"step": 0, "eval": 0}
@@ -263,18 +269,37 @@ def compile_count() -> dict:
     return dict(_TRACES)
 
 
-def _pull_back(x, half, a_true, floor, iterations: int = 4):
-    """Newton steps of the margin onto ``m ≥ floor``, then the box; x: (10,) normalised."""
+def _constraints(settings: SearchSettings, scene: loop.Scene, gains, gamma: float) -> list[tuple[Callable, float]]:
+    """The searched set as functions ``c(x) ≥ 0`` of a normalised point x (10,), each with its
+    "on the boundary" tolerance: Theorem 1's margin ``m − floor`` and, with
+    ``within_gamma_bound``, ``log(γ bound / (1.05 γ))`` (eq 14, corrected, at the loop's γ)."""
+    a_true = scene.camera.a
+    half = settings.bounds.half_widths(a_true.dtype)
+    floor = settings.margin_floor
+    out = [(lambda x: margin_of(half * x, a_true) - floor, 0.5 * floor + 1e-6)]
+    if settings.within_gamma_bound:
+        tiny = jnp.finfo(a_true.dtype).tiny
 
-    def m(x):
-        return margin_of(half * x, a_true)
+        def log_bound(x):
+            bound = gamma_bound_of(half * x, scene, gains)
+            return jnp.log(jnp.maximum(bound, tiny)) - jnp.log(1.05 * gamma)
+
+        out.append((log_bound, 0.02))
+    return out
+
+
+def _pull_back(x, constraints, iterations: int = 4):
+    """Newton steps onto each violated ``c(x) ≥ 0`` in turn, then the box; x: (10,) normalised."""
 
     def body(_, x):
-        mv, g = jax.value_and_grad(m)(x)
-        gg = jnp.dot(g, g)
-        # 1.05 · the linearised gap (a little inside), only where violated; finite where ∇m = 0
-        dx = jnp.where((mv < floor) & (gg > 0), 1.05 * (floor - mv) / jnp.where(gg > 0, gg, 1.0), 0.0) * g
-        return jnp.clip(x + dx, -1.0, 1.0)
+        for c, _tol in constraints:
+            v, g = jax.value_and_grad(c)(x)
+            gg = jnp.dot(g, g)
+            ok = (v < 0) & (gg > 0) & jnp.isfinite(v) & jnp.all(jnp.isfinite(g))
+            # 1.05 · the linearised gap (a little inside), only where violated
+            step = jnp.where(ok, -1.05 * v / jnp.where(gg > 0, gg, 1.0), 0.0)
+            x = jnp.clip(x + step * jnp.where(ok, g, 0.0), -1.0, 1.0)
+        return x
 
     return jax.lax.fori_loop(0, iterations, body, x)
 
@@ -310,19 +335,18 @@ class _State(NamedTuple):
 GROW, SHRINK, ETA_MAX_FACTOR, ETA_MIN_FRACTION = 1.5, 0.5, 4.0, 1.0 / 64
 
 
-def _draw(key, n: int, scale, a_true, settings: SearchSettings) -> jax.Array:
+def _draw(key, n: int, scale, dtype, settings: SearchSettings, constraints) -> jax.Array:
     """(n, 10) normalised points uniform in scale · box, pulled into the set for "project"."""
-    half = settings.bounds.half_widths(a_true.dtype)
-    x = scale * jax.random.uniform(key, (n, len(PARAMS)), a_true.dtype, -1.0, 1.0)
+    x = scale * jax.random.uniform(key, (n, len(PARAMS)), dtype, -1.0, 1.0)
     if settings.constraint == "project":
-        floor = jnp.asarray(settings.margin_floor, a_true.dtype)
-        x = jax.vmap(lambda x: _pull_back(x, half, a_true, floor, iterations=8))(x)
+        x = jax.vmap(lambda x: _pull_back(x, constraints, iterations=8))(x)
     return x
 
 
-@functools.partial(jax.jit, static_argnames=("settings",))
-def _init(key, a_true, scale, lr, *, settings) -> _State:
-    x = _draw(key, settings.n_starts, scale, a_true, settings)
+@functools.partial(jax.jit, static_argnames=("gamma", "settings"))
+def _init(key, scene, gains, scale, lr, *, gamma, settings) -> _State:
+    constraints = _constraints(settings, scene, gains, gamma)
+    x = _draw(key, settings.n_starts, scale, scene.camera.a.dtype, settings, constraints)
     s = x.shape[0]
     zeros = jnp.zeros_like(x)
     return _State(
@@ -337,15 +361,15 @@ def _init(key, a_true, scale, lr, *, settings) -> _State:
     )
 
 
-def _tangent(g, x, margin, half, a_true, floor):
-    """The ascent direction g (S, 10) without the parts that leave the set: the outward normal
-    component on the margin boundary, and outward components at the box faces."""
-    mg = jax.vmap(jax.grad(lambda x: margin_of(half * x, a_true)))(x)
-    nn = jnp.sum(mg * mg, axis=1, keepdims=True)
-    outward = jnp.sum(g * mg, axis=1, keepdims=True) < 0  # ascent would lower the margin
-    on_edge = (margin < 1.5 * floor + 1e-6)[:, None]
-    coef = jnp.sum(g * mg, axis=1, keepdims=True) / jnp.where(nn > 0, nn, 1.0)
-    g = jnp.where(on_edge & outward & (nn > 0), g - coef * mg, g)
+def _tangent(g, x, constraints):
+    """The ascent direction g (10,) at x (10,) without the parts that leave the set: the outward
+    normal component on each constraint's boundary, and outward components at the box faces."""
+    for c, tol in constraints:
+        v, n = jax.value_and_grad(c)(x)
+        n = jnp.where(jnp.isfinite(n), n, 0.0)
+        nn = jnp.dot(n, n)
+        slide = (v < tol) & (jnp.dot(g, n) < 0) & (nn > 0)  # on the edge, and ascent would leave
+        g = jnp.where(slide, g - jnp.dot(g, n) / jnp.where(nn > 0, nn, 1.0) * n, g)
     return jnp.where(((x >= 1.0) & (g > 0)) | ((x <= -1.0) & (g < 0)), 0.0, g)
 
 
@@ -361,30 +385,33 @@ def _search_step(state: _State, key, learning_rate, scale, plant, scene, base, *
     a_true = scene.camera.a
     dtype = a_true.dtype
     half = settings.bounds.half_widths(dtype)
-    floor = jnp.asarray(settings.margin_floor, dtype)
     project = settings.constraint == "project"
+    constraints = _constraints(settings, scene, base.gains, cfg.gamma)
 
     def score(x):
         z = half * x
         value, res = objective(z, plant, scene, base, cfg, settings)
-        margin = margin_of(z, a_true)
+        cons = jnp.stack([c(x) for c, _ in constraints])
         out = value
         if settings.constraint == "penalty":
-            out = out - settings.penalty_weight * jnp.maximum(floor - margin, 0.0) ** 2
-        return out, (value, margin, res.outcome)
+            out = out - settings.penalty_weight * jnp.sum(jnp.minimum(cons, 0.0) ** 2)
+        return out, (value, margin_of(z, a_true), res.outcome, cons)
 
     x = state.cand
-    (sc, (value, margin, outcome)), g = jax.vmap(jax.value_and_grad(score, has_aux=True))(x)
+    (sc, (value, margin, outcome, cons)), g = jax.vmap(jax.value_and_grad(score, has_aux=True))(x)
     finite = jnp.isfinite(g)
     nonfinite = jnp.sum(~finite, axis=1).astype(jnp.int32)
     g = jnp.where(finite, g, 0.0)  # zeroed for the update, counted in the history
-    g = _tangent(g, x, margin, half, a_true, floor) if project else g
-    aux = _Aux(value, margin, outcome, nonfinite)
+    g = jax.vmap(lambda g, x: _tangent(g, x, constraints))(g, x) if project else g
+    # in the set: margin > 0 (Theorem 1) and, with within_gamma_bound, γ below the bound
+    feasible = jnp.all(cons[:, 1:] > 0, axis=1) & (margin > 0)
+    feasible = feasible | (settings.constraint == "none")
+    aux = _Aux(value, margin, outcome, nonfinite, feasible)
 
     def finish(cand, **kw):
         cand = jnp.clip(cand, -1.0, 1.0)
         if project:
-            cand = jax.vmap(lambda c: _pull_back(c, half, a_true, floor))(cand)
+            cand = jax.vmap(lambda c: _pull_back(c, constraints))(cand)
         return state._replace(cand=cand, **kw)
 
     if settings.optimizer == "adam":
@@ -405,7 +432,7 @@ def _search_step(state: _State, key, learning_rate, scale, plant, scene, base, *
     cand = cur + eta[:, None] * cur_dir / jnp.where(norm > 0, norm, 1.0)
     # stalled starts (step too small, or a flat gradient) begin again from a fresh draw
     restart = (eta < ETA_MIN_FRACTION * learning_rate) | (norm[:, 0] == 0)
-    fresh = _draw(key, x.shape[0], scale, a_true, settings)
+    fresh = _draw(key, x.shape[0], scale, dtype, settings, constraints)
     new = finish(cand, cur=cur, cur_score=cur_score, cur_dir=cur_dir, eta=eta)
     new = new._replace(
         cand=jnp.where(restart[:, None], fresh, new.cand),
@@ -492,6 +519,10 @@ def search(
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
         raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
     _check_cfg(cfg)
+    if settings.within_gamma_bound and not all(hasattr(base.gains, k) for k in ("k_omega", "k_v")):
+        raise ValueError(
+            f"within_gamma_bound needs gains with k_omega and k_v (eq 14), got {type(base.gains).__name__}"
+        )
     t0 = time.perf_counter()
     a_true = scene.camera.a
     dtype = a_true.dtype
@@ -500,7 +531,7 @@ def search(
     lr = jnp.asarray(settings.learning_rate, dtype)
     scale = jnp.asarray(settings.start_scale, dtype)
     k_init, k_run = jax.random.split(jax.random.PRNGKey(seed))
-    state = _init(k_init, a_true, scale, lr, settings=key)
+    state = _init(k_init, scene, base.gains, scale, lr, gamma=cfg.gamma, settings=key)
     s = settings.n_starts
     best = dict(x=state.cand, v=jnp.full((s,), -jnp.inf, dtype), m=jnp.zeros((s,), dtype))
     best["o"] = jnp.full((s,), Outcome.TIMEOUT, jnp.int32)
@@ -511,7 +542,7 @@ def search(
         state, aux = _search_step(
             state, jax.random.fold_in(k_run, it), lr, scale, plant, scene, base, cfg=cfg, settings=key
         )
-        feasible = (aux.margin > 0) | (settings.constraint == "none")
+        feasible = aux.feasible
         ok = feasible & jnp.isfinite(aux.value) & (aux.value > best["v"])
         best = dict(
             x=jnp.where(ok[:, None], x, best["x"]),

@@ -87,7 +87,8 @@ def test_pull_back_lands_in_the_set(setup):
     x = jnp.asarray(np.random.default_rng(1).uniform(-1, 1, (64, 10)), DT)
     before = jax.vmap(lambda x: worst_case.margin_of(half * x, a))(x)
     assert float(jnp.min(before)) < 0  # some start outside Theorem 1's set
-    pulled = jax.jit(jax.vmap(lambda x: worst_case._pull_back(x, half, a, 1e-3, iterations=8)))(x)
+    cons = worst_case._constraints(worst_case.SearchSettings(margin_floor=1e-3), scene, None, 1.0)
+    pulled = jax.jit(jax.vmap(lambda x: worst_case._pull_back(x, cons, iterations=8)))(x)
     after = jax.vmap(lambda x: worst_case.margin_of(half * x, a))(pulled)
     assert float(jnp.min(after)) >= 1e-3 * 0.999
     assert float(jnp.max(jnp.abs(pulled))) <= 1.0
