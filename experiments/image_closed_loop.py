@@ -103,6 +103,22 @@ def runner(setup):
     return jax.jit(lambda scene, trials: loop.run_batch(plant, scene, trials, lcfg))
 
 
+def run_chunked(fn, scene, trials: loop.Trial, chunk: int) -> loop.Result:
+    """``fn(scene, trials)`` over consecutive chunks of ``chunk`` trials (0: all at once), so that
+    an early-exit batch stops with its own slowest trial; one compiled shape (the last chunk is
+    padded by repeating its first trial, and the padding dropped)."""
+    n = int(np.shape(trials.noise_px)[0])
+    if chunk <= 0 or chunk >= n:
+        return jax.block_until_ready(fn(scene, trials))
+    parts = []
+    for lo in range(0, n, chunk):
+        idx = np.arange(lo, lo + chunk)
+        idx = np.where(idx < n, idx, lo)
+        r = jax.block_until_ready(fn(scene, jax.tree.map(lambda x, idx=idx: x[idx], trials)))
+        parts.append(jax.tree.map(lambda x, k=min(chunk, n - lo): np.asarray(x)[:k], r))
+    return jax.tree.map(lambda *xs: np.concatenate(xs), *parts)
+
+
 def summarize(res: loop.Result) -> dict:
     codes = np.asarray(res.outcome)
     conv = codes == outcomes.CONVERGED
@@ -281,7 +297,7 @@ def cmd_sets(args) -> str:
             if i == 0:
                 cfgmod.check_reachable(setup, trials)
             t0 = time.perf_counter()
-            res = jax.block_until_ready(fn(setup.scene, trials))
+            res = run_chunked(fn, setup.scene, trials, args.chunk)
             dt = time.perf_counter() - t0
             s = summarize(res)
             ran = int(np.asarray(res.steps).max())
@@ -306,12 +322,49 @@ def cmd_sets(args) -> str:
     return "".join(out)
 
 
+def cmd_paired(args) -> str:
+    """Per-trial differences image − ideal (same starts) from a ``sets`` run's ``sets.npz``."""
+    z = np.load(os.path.join(args.out, "sets.npz"))
+    labels = sorted(
+        {
+            k[len("set1_") :].split("_outcome")[0]
+            for k in z.files
+            if k.startswith("set1_ideal") and k.endswith("_outcome")
+        }
+    )
+    rows = []
+    for i, ts in enumerate(paper.SETS):
+        im = {k: z[f"set{i + 1}_image_{k}"] for k in ("outcome", "rot_err_deg", "trans_err_mm", "steps")}
+        for lab in labels:
+            idl = {k: z[f"set{i + 1}_{lab}_{k}"] for k in ("outcome", "rot_err_deg", "trans_err_mm", "steps")}
+            both = (im["outcome"] == outcomes.CONVERGED) & (idl["outcome"] == outcomes.CONVERGED)
+            n = int(both.sum())
+            cells = []
+            for k in ("rot_err_deg", "trans_err_mm", "steps"):
+                d = (im[k][both] - idl[k][both]).astype(np.float64)
+                se = d.std(ddof=1) / np.sqrt(n) if n > 1 else float("nan")
+                cells.append(f"{d.mean():+.3f} ± {se:.3f}")
+            same = int(np.sum(im["outcome"] == idl["outcome"]))
+            rows.append(
+                f"| {ts.name} | {lab.replace('ideal_', 'ideal σ=')} | {n} | {same}/{im['outcome'].size} | "
+                + " | ".join(cells)
+                + " |"
+            )
+    return (
+        "```\npython experiments/image_closed_loop.py " + " ".join(sys.argv[1:]) + "\n```\n\n"
+        "Image mode minus ideal mode, trial by trial (the same start and calibration), over the trials "
+        "converged in both; mean ± standard error.\n\n"
+        "| set | against | n (both converged) | same outcome | Δ rotation (°) | Δ translation (mm) | Δ steps |\n"
+        "|---|---|---|---|---|---|---|\n" + "\n".join(rows) + "\n"
+    )
+
+
 # --------------------------------------------------------------------------- lens
 
 
 def cmd_lens(args) -> str:
     out = [header(args)]
-    setup = setup_for("image", args.noise, k1=0.0, max_steps=args.max_steps)
+    setup = setup_for("image", args.noise, k1=0.0, samples=args.samples, max_steps=args.max_steps)
     fn = runner(setup)
     ts = paper.SETS[0]
     trials = paper.trials_for(ts, args.trials, 3000, setup.gains, 0.0)
@@ -329,7 +382,7 @@ def cmd_lens(args) -> str:
         dist_px, _ = render.project(scene.camera, scene.goal_camera, scene.target.corners, lens)
         shift = float(jnp.max(jnp.linalg.norm(dist_px - ideal_px, axis=-1)))
         t0 = time.perf_counter()
-        res = jax.block_until_ready(fn(scene, trials))
+        res = run_chunked(fn, scene, trials, args.chunk)
         dt = time.perf_counter() - t0
         s = summarize(res)
         d_fin = np.asarray(res.d_final)[np.asarray(res.outcome) == outcomes.CONVERGED]
@@ -345,8 +398,8 @@ def cmd_lens(args) -> str:
         os.makedirs(args.out, exist_ok=True)
         np.savez(os.path.join(args.out, "lens.npz"), **npz)
     out.append(
-        f"Set 1 (A_est f = 100, c = (220, 340)), pure-JAX Puma arm, the paper's settings "
-        f"({paper.SAMPLES_PER_EDGE} samples per edge, stop when d(T) < {paper.STOP_D_PX} px, at most "
+        f"Set 1 (A_est f = 100, c = (220, 340)), pure-JAX Puma arm, the paper's settings but "
+        f"{args.samples} samples per edge (stop when d(T) < {paper.STOP_D_PX} px, at most "
         f"{args.max_steps} steps), the same {args.trials} starts in every row; image mode PSF {PSF} px, photometric noise "
         f"{args.noise}, 8 bits, radial distortion k1 of the true camera (k2 = p1 = p2 = 0). *goal shift*: "
         "the largest displacement of a goal-image corner by the distortion. Errors at the tool, of the "
@@ -380,6 +433,9 @@ def main(argv=None) -> int:
     s.add_argument("--noise", type=float, default=0.03)
     s.add_argument("--out", default="")
     s.add_argument("--max-steps", type=int, default=600)
+    s.add_argument("--chunk", type=int, default=0, help="trials per compiled batch (0: all)")
+    pa = sub.add_parser("paired")
+    pa.add_argument("--out", required=True, help="the folder of a sets run (sets.npz)")
     le = sub.add_parser("lens")
     le.add_argument("--trials", type=int, default=64)
     le.add_argument("--noise", type=float, default=0.03)
@@ -388,8 +444,12 @@ def main(argv=None) -> int:
     )
     le.add_argument("--out", default="")
     le.add_argument("--max-steps", type=int, default=600)
+    le.add_argument("--samples", type=int, default=paper.SAMPLES_PER_EDGE, help="samples per edge")
+    le.add_argument("--chunk", type=int, default=0, help="trials per compiled batch (0: all)")
     args = p.parse_args(argv)
-    text = dict(floor=cmd_floor, trace=cmd_trace, cost=cmd_cost, sets=cmd_sets, lens=cmd_lens)[args.cmd](args)
+    text = dict(floor=cmd_floor, trace=cmd_trace, cost=cmd_cost, sets=cmd_sets, paired=cmd_paired, lens=cmd_lens)[
+        args.cmd
+    ](args)
     print(text, flush=True)
     return 0
 
