@@ -674,7 +674,13 @@ def build_scene(cfg: Config, dtype=None):
     # What the estimator needs, said now (a law that needs no pose estimate runs none).
     from jvs import control, epipolar
 
-    if control.LAWS[cfg.loop.law].needs_estimate:
+    law = control.LAWS[cfg.loop.law]
+    if law.check_target is not None:
+        try:
+            law.check_target(target)
+        except ValueError as e:
+            _fail("target", f"{e} (loop.law={cfg.loop.law!r})")
+    if law.needs_estimate:
         est = epipolar.ESTIMATORS[cfg.loop.estimator]
         try:
             targets.check_for_estimator(target, cfg.loop.estimator, est.needs_lines, est.min_points)

@@ -48,6 +48,7 @@ from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from jvs import homography, lie, stability
 from jvs.camera import Measurement
@@ -560,6 +561,31 @@ def _never(gains) -> bool:
     return False
 
 
+def _target_corners(target):
+    return np.asarray(target.corners, np.float64)
+
+
+def _require_three_points(target) -> None:
+    """IBVS on points: L (2N × 6) has full column rank only for N ≥ 3 non-collinear points."""
+    c = _target_corners(target)
+    sv = np.linalg.svd(c - c.mean(axis=0), compute_uv=False) if c.shape[0] >= 3 else np.zeros(1)
+    if c.shape[0] < 3 or sv[1] < 1e-6 * max(sv[0], 1e-300):
+        raise ValueError(f"the law needs at least 3 non-collinear target points, got {c.shape[0]} (collinear or fewer)")
+
+
+def _require_planar(target) -> None:
+    """The homography laws: at least 4 target points, all on one plane."""
+    c = _target_corners(target)
+    if c.shape[0] < 4:
+        raise ValueError(f"the homography needs at least 4 coplanar target points, got {c.shape[0]}")
+    sv = np.linalg.svd(c - c.mean(axis=0), compute_uv=False)
+    if sv[2] > 1e-6 * sv[0]:
+        raise ValueError(
+            "the homography laws need a planar target (all points on one plane); this one is not "
+            f"(out-of-plane spread {sv[2]:.3g} m): use pbvs or vs_2_5d with an estimator"
+        )
+
+
 def _ibvs_reads_truth(gains: IBVSGains) -> bool:
     return gains.depth == "true"
 
@@ -580,6 +606,8 @@ class Law(NamedTuple):
         ``d_final``.
       reads_truth: ``reads_truth(gains) -> bool`` (static): the loop then hands the law the true
         relative pose in ``ctx.truth`` (analysis options only, e.g. IBVS's ``depth: true``).
+      check_target: optional ``check_target(target)`` raising ``ValueError`` for a target the law
+        itself cannot use (config time; :mod:`jvs.config` names the key).
     """
 
     command: Callable[[Any, Context, Measurement, Estimate], jax.Array]
@@ -589,6 +617,7 @@ class Law(NamedTuple):
     needs_estimate: bool = True
     stop: Callable[..., tuple[jax.Array, jax.Array]] = stop_pose
     reads_truth: Callable[[Any], bool] = _never
+    check_target: Callable[[Any], None] | None = None
 
 
 #: Name → law. A new law is one function of the signature above plus one line here.
@@ -601,14 +630,25 @@ LAWS: dict[str, Law] = {
         needs_estimate=False,
         stop=stop_feature,
         reads_truth=_ibvs_reads_truth,
+        check_target=_require_three_points,
     ),
     "pbvs": Law(pbvs_control, PBVSGains, PBVSGains.default),
     "vs_2_5d": Law(vs_2_5d_control, VS25DGains, VS25DGains.default, stop=stop_feature),
     # planar targets: the pose from the homography, computed by the law itself (no estimator)
     "pbvs_homography": Law(
-        pbvs_homography_control, PBVSGains, PBVSGains.default, needs_estimate=False, stop=stop_feature
+        pbvs_homography_control,
+        PBVSGains,
+        PBVSGains.default,
+        needs_estimate=False,
+        stop=stop_feature,
+        check_target=_require_planar,
     ),
     "vs_2_5d_homography": Law(
-        vs_2_5d_homography_control, VS25DGains, VS25DGains.default, needs_estimate=False, stop=stop_feature
+        vs_2_5d_homography_control,
+        VS25DGains,
+        VS25DGains.default,
+        needs_estimate=False,
+        stop=stop_feature,
+        check_target=_require_planar,
     ),
 }

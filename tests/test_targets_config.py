@@ -81,6 +81,18 @@ def test_estimator_needs_are_said_at_config_time():
         _build({"target": {"kind": "cloud"}, "camera": {"mode": "image"}, "loop": {"law": "ibvs"}})
 
 
+def test_laws_state_what_target_they_need():
+    s = _build({"target": {"kind": "square"}, "loop": {"law": "pbvs_homography"}})
+    assert s.scene.target.corners.shape == (4, 3)
+    with pytest.raises(
+        cfgmod.ConfigError, match="target: the homography laws need a planar target.*vs_2_5d_homography"
+    ):
+        _build({"loop": {"law": "vs_2_5d_homography"}})
+    line = [[0.0, 0.0, 0.0], [0.1, 0.0, 0.0], [0.2, 0.0, 0.0]]
+    with pytest.raises(cfgmod.ConfigError, match="target: the law needs at least 3 non-collinear target points"):
+        _build({"target": {"kind": "points", "points": line}, "loop": {"law": "ibvs"}})
+
+
 def test_bad_target_and_gain_values_name_the_key():
     cases = [
         ({"target": {"kind": "sphere"}}, "target.kind: must be one of"),
