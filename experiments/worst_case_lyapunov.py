@@ -80,6 +80,7 @@ def main() -> None:
         dest="anywhere_gamma",
         help="do not require γ below the eq-14 bound (the theorem then promises nothing for γ = 1)",
     )
+    p.add_argument("--z", help="analyse this point (10 comma-separated numbers) instead of searching")
     args = p.parse_args()
     print(f"{platform.node()}: {os.cpu_count()} CPUs, JAX {jax.__version__} {jax.devices()[0].platform}", flush=True)
 
@@ -94,16 +95,19 @@ def main() -> None:
         learning_rate=0.3,
         within_gamma_bound=not args.anywhere_gamma,
     )
-    res = worst_case.search(setup.plant, setup.scene, base, lcfg, settings, seed=args.seed)
-    stability.lyapunov = _FROBENIUS
-    i = int(np.argmax(np.asarray(res.value)))
-    z = np.asarray(res.z[i], np.float64)
     gains = setup.gains
-    print(
-        f"\n1. float32 search, trace form: worst relative growth {float(res.value[i]):+.3g} /s, margin "
-        f"{float(res.margin[i]):.4f}, γ bound {float(worst_case.gamma_bound_of(z, setup.scene, gains)):.3g} (γ = 1)"
-    )
-    print("   z =", np.array2string(z, precision=4))
+    if args.z is None:
+        res = worst_case.search(setup.plant, setup.scene, base, lcfg, settings, seed=args.seed)
+        i = int(np.argmax(np.asarray(res.value)))
+        z = np.asarray(res.z[i], np.float64)
+        print(f"\n1. float32 search, trace form: worst relative growth {float(res.value[i]):+.3g} /s")
+    else:
+        z = np.asarray([float(v) for v in args.z.split(",")], np.float64)
+        print("\n1. the given point")
+    stability.lyapunov = _FROBENIUS
+    m = float(worst_case.margin_of(jnp.asarray(z, jnp.float32), setup.scene.camera.a))
+    print(f"   margin {m:.4f}, γ bound {float(worst_case.gamma_bound_of(z, setup.scene, gains)):.3g} (γ = 1)")
+    print("   z =", ",".join(f"{v:.6g}" for v in z))
 
     # 2a. evaluation: the same calibration's trajectory in both dtypes, L by both forms
     print("\n2a. L along the trajectory (steps where L rises / first such step), γ = 1:")
@@ -138,6 +142,40 @@ def main() -> None:
             f"\n2b. continuous L̇ at the {rate.size} visited states (float64, γ = {gamma}): max {rate.max():+.3e} /s, "
             f"{int(np.sum(rate > 0))} positive"
         )
+
+    # 2d. the bound's ingredients at the visited states against the lower bounds eq 14 uses
+    a_true = scene.camera.a
+    at = cam.a_tilde(a_true, cal.a_est)
+    ata = np.linalg.eigvalsh(np.asarray(at.T @ at))
+    jac = np.asarray(stability.derotated_jacobian(a_true, points))
+    ratio_min = np.sqrt(np.linalg.eigvalsh(jac.T @ jac)[0]) / np.sqrt(ata[-1])
+    a_m = float(stability.theorem1_margin(a_true, cal.a_est, cal.r_tilde))
+    b_c = float(stability.coupling_b(a_true, cal.a_est, cal.r_tilde, cal.t_tilde))
+
+    def ingredients(r, t):
+        mu = lie.normalize(lie.so3_log(r))
+
+        def proj(p):
+            q = p @ a_true.T
+            return q[:, :2] / q[:, 2:]
+
+        d = lie.safe_norm((proj(points - t) - proj(points)).reshape(-1))
+        return d / lie.safe_norm(at @ (r.T @ t)), lie.safe_norm(at @ mu), lie.safe_norm(t)
+
+    ratio, n_mu, tn = (np.asarray(v) for v in jax.vmap(ingredients)(rel.rot, rel.trans))
+    k = float(g.k_v / g.k_omega)
+    gamma_pt = 8.0 * k * n_mu * (a_m / b_c) ** 2 * ratio  # the quadratic-form bound at each state
+    pos = rate > 0
+    print(
+        f"\n2d. d/‖ÃRᵀT‖ along the trajectory: min {ratio.min():.4g} px/m against the bound's {ratio_min:.4g} "
+        f"(eqs 15–18, T → 0); ‖Ãμ‖ min {n_mu.min():.4g} against √λmin(ÃᵀÃ) {np.sqrt(ata[0]):.4g}; "
+        f"‖T‖ from {tn.max() * 1e3:.1f} to {tn.min() * 1e3:.2g} mm"
+    )
+    print(
+        f"    pointwise γ bound (8 k_v/k_ω ‖Ãμ‖ (a/b)² d/‖ÃRᵀT‖) where L̇ > 0: "
+        f"{'—' if not pos.any() else f'{gamma_pt[pos].min():.3g} … {gamma_pt[pos].max():.3g}'}; "
+        f"everywhere: min {gamma_pt.min():.3g}"
+    )
 
     # 2c. the discrete step: dt → 0 over the same 2 s
     print("\n2c. dt → 0 (float64, Frobenius L, γ = 1), same 2 s:")

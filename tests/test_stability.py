@@ -91,3 +91,61 @@ def test_lyapunov_rate_negative_below_the_gamma_bound_near_the_goal(calibration)
         )
     )(rot, trans)
     assert float(jnp.max(rate)) < 0
+
+
+#: Issue 14's finding, reproduced by experiments/worst_case_lyapunov.py (float32 search of
+#: lyapunov_growth inside Theorem 1's set and below the γ bound): margin 0.0015, γ bound 1.19 > γ = 1.
+Z_FINDING = (
+    -2.1896e-02,
+    1.0743e-01,
+    -7.8089e-01,
+    1.9818e01,
+    -2.2006e01,
+    1.1114,
+    1.0769,
+    1.5487e-01,
+    5.2842e-04,
+    1.4981e-03,
+)
+
+
+def test_rising_lyapunov_inside_the_bound_is_the_discrete_step():
+    """L rises at dt = 0.04 s although γ is below the eq-14 bound; the continuous L̇ is negative at
+    every visited state, and the discrete growth shrinks ∝ dt (0.149 /s at 0.04 s, 0.032 at 0.01):
+    the zero-order-hold step, not the bound or its evaluation, breaks the local theorem."""
+    import dataclasses
+    import os
+
+    from jvs import camera as cam
+    from jvs import config as cfgmod
+    from jvs import worst_case
+
+    cfg = cfgmod.load(os.path.join(os.path.dirname(__file__), "..", "configs", "worst_case.yaml"), command="worst-case")
+    setup = cfgmod.build(cfg, jnp.float64)
+    base = cfgmod.build_trial(cfg, setup)
+    scene, gains = setup.scene, base.gains
+    z = jnp.asarray(Z_FINDING, jnp.float64)
+    assert float(worst_case.margin_of(z, scene.camera.a)) > 0
+    assert float(worst_case.gamma_bound_of(z, scene, gains)) > setup.loop.gamma == 1.0
+
+    settings = worst_case.SearchSettings(objective="lyapunov_growth")
+    growth, trajectories = {}, {}
+    for dt, steps in ((0.04, 50), (0.01, 200)):
+        lcfg = dataclasses.replace(worst_case.search_loop_config(setup.loop), dt=dt, max_steps=steps)
+        value, res = jax.jit(lambda z, c=lcfg: worst_case.objective(z, setup.plant, scene, base, c, settings))(z)
+        growth[dt], trajectories[dt] = float(value), res.trajectory
+    assert growth[0.04] > 0.1  # L rises (relative rate, 1/s)
+    assert 0 < growth[0.01] < 0.3 * growth[0.04]  # ... by an amount that shrinks with dt
+
+    cal = worst_case.calibration_of(z, scene.camera.a)
+    mount, goal_inv = cam.mount_pose(cal), scene.goal_camera.inverse()
+    tr = trajectories[0.04]
+    points = goal_inv.apply(scene.target.corners)
+
+    def rate(r, t):
+        rel = goal_inv.compose(lie.Pose(r, t).compose(mount))
+        return stability.lyapunov_rate(
+            rel, 1.0, scene.camera.a, cal.a_est, cal.r_tilde, cal.t_tilde, points, gains.k_omega, gains.k_v
+        )
+
+    assert float(jnp.max(jax.vmap(rate)(tr["tool_rot"], tr["tool_trans"]))) < 0  # continuous L̇ < 0
