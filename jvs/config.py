@@ -255,7 +255,8 @@ class WorstCaseConfig:
     millimetre of tool error. ``dtype``: ``auto`` (float64 from
     :data:`jvs.worst_case.FLOAT64_FROM_STEPS` steps on, where float32 gradients are wrong),
     ``float32`` or ``float64``. ``replay_factor``: the worst point is rolled out again over this
-    many times the horizon with the stop rule of ``loop`` (does it converge, and when?).
+    many times the horizon with the stop rule of ``loop`` (does it converge, and when?). ``within_gamma_bound``: also keep the loop's γ below
+    the eq-14 bound (the set where the local theorem promises L̇ < 0).
     """
 
     objective: str = "final_error"
@@ -267,6 +268,7 @@ class WorstCaseConfig:
     constraint: str = "project"
     optimizer: str = "ascent"
     margin_floor: float = 1e-3
+    within_gamma_bound: bool = False
     penalty_weight: float = 1e3
     start_scale: float = 0.5
     dtype: str = "auto"
@@ -295,6 +297,7 @@ class WorstCaseConfig:
             constraint=self.constraint,
             optimizer=self.optimizer,
             margin_floor=self.margin_floor,
+            within_gamma_bound=self.within_gamma_bound,
             penalty_weight=self.penalty_weight,
             start_scale=self.start_scale,
             bounds=self.bounds,
