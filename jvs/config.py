@@ -255,8 +255,9 @@ class WorstCaseConfig:
     millimetre of tool error. ``dtype``: ``auto`` (float64 from
     :data:`jvs.worst_case.FLOAT64_FROM_STEPS` steps on, where float32 gradients are wrong),
     ``float32`` or ``float64``. ``replay_factor``: the worst point is rolled out again over this
-    many times the horizon with the stop rule of ``loop`` (does it converge, and when?). ``within_gamma_bound``: also keep the loop's γ below
-    the eq-14 bound (the set where the local theorem promises L̇ < 0).
+    many times the horizon with the stop rule of ``loop`` (does it converge, and when?).
+    ``within_gamma_bound``: also keep the loop's γ below the eq-14 bound (the set where the local
+    theorem promises L̇ < 0).
     """
 
     objective: str = "final_error"
