@@ -179,7 +179,7 @@ def test_cli_writes_the_worst_point_replayable(tmp_path):
         yaml.safe_dump(
             dict(
                 loop=dict(estimator="oracle", max_steps=6),
-                worst_case=dict(starts=2, iterations=2, replay_factor=2, objective="pose_integral"),
+                worst_case=dict(starts=2, iterations=2, replay_factor=2, objective="pose_integral", dtype="float64"),
                 output=dict(figures=False),
             )
         )
@@ -188,7 +188,7 @@ def test_cli_writes_the_worst_point_replayable(tmp_path):
     assert cli.main(["worst-case", str(path), "--out", str(out), "--starts", "3"]) == 0
     summary = json.loads((out / "summary.json").read_text())
     assert summary["search_loop"]["stop_d_px"] == 0 and summary["objective"] == "pose_integral"
-    assert summary["dtype"] == "float32" and len(summary["starts"]) == 3  # --starts overrides the file
+    assert summary["dtype"] == "float64" and len(summary["starts"]) == 3  # --starts overrides the file
     assert summary["worst"]["replay"]["horizon_steps"] == 12 and summary["worst"]["gamma_bound"] is not None
     assert cfgmod.load(str(out / "config.yaml"), command="worst-case").worst_case.starts == 3
     data = np.load(out / "search.npz")
