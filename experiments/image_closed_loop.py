@@ -44,6 +44,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jvs import camera as cam
 from jvs import config as cfgmod
 from jvs import epipolar, lie, loop, outcomes, paper, render, tracking
 
@@ -362,8 +363,55 @@ def cmd_paired(args) -> str:
 # --------------------------------------------------------------------------- lens
 
 
+def _lens_detect(scene: loop.Scene, cam_pose: lie.Pose):
+    """:func:`jvs.loop.detect` through the lens: the detector returns the *distorted* noise-free
+    corners. ``loop.detect`` projects through the pinhole, up to 15 px off at k1 = −0.5, beyond
+    the tracker's 10 px capture range."""
+    if scene.imaging is None:
+        return None
+    px, _ = render.project(scene.camera, cam_pose, scene.target.corners, scene.imaging.render.lens)
+    return px
+
+
+def cmd_detect(args) -> str:
+    """The goal image with lens k1, tracked from the pinhole detection (``loop.detect``) and from
+    the distorted corners: valid, and the tracked corners' error against the distorted ones."""
+    out = [header(args)]
+    scene = loop.default_scene(jnp.float32)
+    s_count = args.samples
+    rows = []
+    for k1 in args.k1:
+        lens = render.Lens.create(k1=k1)
+        opts = render.RenderOptions.create(PSF, 0.0, lens=lens)
+        img = render.render_image(scene.camera, scene.goal_camera, scene.target, opts)
+        pinhole, _ = render.project(scene.camera, scene.goal_camera, scene.target.corners)
+        truth, _ = render.project(scene.camera, scene.goal_camera, scene.target.corners, lens)
+        cells = []
+        for start in (pinhole, truth):
+            prev = cam.Measurement(
+                start, jnp.zeros((len(scene.target.edges), s_count, 2), jnp.float32), jnp.array(True)
+            )
+            r = tracking.track_details(img, prev, scene.target, s_count)
+            err = np.abs(np.asarray(r.measurement.corners) - np.asarray(truth))
+            cells.append(
+                f"{bool(r.measurement.valid)} | {np.asarray(r.point_valid).mean():.3f} | {np.median(err):.3f} | {err.max():.3f}"
+            )
+        shift = float(np.max(np.linalg.norm(np.asarray(truth) - np.asarray(pinhole), axis=-1)))
+        rows.append(f"| {k1:+.2f} | {shift:.1f} | " + " | ".join(cells) + " |")
+    out.append(
+        f"Goal pose, noise-free, PSF {PSF} px, {s_count} samples per edge; corner errors against the distorted "
+        "projection, per coordinate (px).\n\n"
+        "| k1 | goal shift (px) | from pinhole: valid | profiles found | corner err median | max "
+        "| from distorted: valid | profiles found | corner err median | max |\n"
+        "|---|---|---|---|---|---|---|---|---|---|\n" + "\n".join(rows) + "\n"
+    )
+    return "".join(out)
+
+
 def cmd_lens(args) -> str:
     out = [header(args)]
+    if args.detect_lens:
+        loop.detect = _lens_detect  # module global read by loop.prepare and loop.initial_state
     setup = setup_for("image", args.noise, k1=0.0, samples=args.samples, max_steps=args.max_steps)
     fn = runner(setup)
     ts = paper.SETS[0]
@@ -386,10 +434,12 @@ def cmd_lens(args) -> str:
         dt = time.perf_counter() - t0
         s = summarize(res)
         d_fin = np.asarray(res.d_final)[np.asarray(res.outcome) == outcomes.CONVERGED]
+        lost0 = int(np.sum((np.asarray(res.outcome) == outcomes.FEATURE_LOST) & (np.asarray(res.steps) == 0)))
         rows.append(
             f"| {k1:+.3f} | {shift:.1f} | {s['n']} | "
             + _fmt(s)
-            + f" | {np.median(d_fin) if d_fin.size else float('nan'):.1f} | {dt:.1f} | {int(np.asarray(res.steps).max())} |"
+            + f" | {lost0} | {np.median(d_fin) if d_fin.size else float('nan'):.1f} | {dt:.1f}"
+            + f" | {int(np.asarray(res.steps).max())} |"
         )
         print(rows[-1], file=sys.stderr, flush=True)
         for k, v in arrays(res).items():
@@ -402,11 +452,13 @@ def cmd_lens(args) -> str:
         f"{args.samples} samples per edge (stop when d(T) < {paper.STOP_D_PX} px, at most "
         f"{args.max_steps} steps), the same {args.trials} starts in every row; image mode PSF {PSF} px, photometric noise "
         f"{args.noise}, 8 bits, radial distortion k1 of the true camera (k2 = p1 = p2 = 0). *goal shift*: "
-        "the largest displacement of a goal-image corner by the distortion. Errors at the tool, of the "
-        "converged trials.\n\n"
+        "the largest displacement of a goal-image corner by the distortion. Tracker initialised at the "
+        + ("distorted" if args.detect_lens else "pinhole (loop.detect)")
+        + " projection of the corners. Errors at the tool, of the converged trials. *lost at frame 0*: "
+        "feature_lost trials whose first image was already lost.\n\n"
         "| k1 | goal shift (px) | n | converged | mean (° / mm) | median (° / mm) | p90 (° / mm) | median steps | "
-        "outcomes | median final d(T) (px) | wall (s, the first incl. compile) | loop steps run |\n"
-        "|---|---|---|---|---|---|---|---|---|---|---|---|\n" + "\n".join(rows) + "\n"
+        "outcomes | lost at frame 0 | median final d(T) (px) | wall (s, the first incl. compile) | loop steps run |\n"
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|\n" + "\n".join(rows) + "\n"
     )
     return "".join(out)
 
@@ -434,6 +486,9 @@ def main(argv=None) -> int:
     s.add_argument("--out", default="")
     s.add_argument("--max-steps", type=int, default=600)
     s.add_argument("--chunk", type=int, default=0, help="trials per compiled batch (0: all)")
+    de = sub.add_parser("detect")
+    de.add_argument("--samples", type=int, default=8)
+    de.add_argument("--k1", type=float, nargs="+", default=[-0.5, -0.3, -0.1, 0.1, 0.3, 0.5])
     pa = sub.add_parser("paired")
     pa.add_argument("--out", required=True, help="the folder of a sets run (sets.npz)")
     le = sub.add_parser("lens")
@@ -445,11 +500,22 @@ def main(argv=None) -> int:
     le.add_argument("--out", default="")
     le.add_argument("--max-steps", type=int, default=600)
     le.add_argument("--samples", type=int, default=paper.SAMPLES_PER_EDGE, help="samples per edge")
+    le.add_argument(
+        "--detect-lens",
+        action="store_true",
+        help="initialise the tracker at the distorted corners (loop.detect ignores the lens)",
+    )
     le.add_argument("--chunk", type=int, default=0, help="trials per compiled batch (0: all)")
     args = p.parse_args(argv)
-    text = dict(floor=cmd_floor, trace=cmd_trace, cost=cmd_cost, sets=cmd_sets, paired=cmd_paired, lens=cmd_lens)[
-        args.cmd
-    ](args)
+    text = dict(
+        floor=cmd_floor,
+        trace=cmd_trace,
+        cost=cmd_cost,
+        sets=cmd_sets,
+        paired=cmd_paired,
+        detect=cmd_detect,
+        lens=cmd_lens,
+    )[args.cmd](args)
     print(text, flush=True)
     return 0
 
