@@ -363,6 +363,14 @@ def cmd_paired(args) -> str:
 # --------------------------------------------------------------------------- lens
 
 
+def _median_all(res: loop.Result) -> str:
+    """Median final tool error of every trial not lost (converged and timed out)."""
+    keep = np.asarray(res.outcome) != outcomes.FEATURE_LOST
+    if not keep.any():
+        return "—"
+    return f"{np.median(np.asarray(res.rot_err_deg)[keep]):.2f} / {np.median(np.asarray(res.trans_err_mm)[keep]):.1f}"
+
+
 def _lens_detect(scene: loop.Scene, cam_pose: lie.Pose):
     """:func:`jvs.loop.detect` through the lens: the detector returns the *distorted* noise-free
     corners. ``loop.detect`` projects through the pinhole, up to 15 px off at k1 = −0.5, beyond
@@ -438,15 +446,16 @@ def cmd_lens(args) -> str:
         rows.append(
             f"| {k1:+.3f} | {shift:.1f} | {s['n']} | "
             + _fmt(s)
-            + f" | {lost0} | {np.median(d_fin) if d_fin.size else float('nan'):.1f} | {dt:.1f}"
+            + f" | {lost0} | {np.median(d_fin) if d_fin.size else float('nan'):.1f}"
+            + f" | {_median_all(res)} | {dt:.1f}"
             + f" | {int(np.asarray(res.steps).max())} |"
         )
         print(rows[-1], file=sys.stderr, flush=True)
         for k, v in arrays(res).items():
             npz[f"k1_{k1:+.3f}_{k}"] = v
-    if args.out:
-        os.makedirs(args.out, exist_ok=True)
-        np.savez(os.path.join(args.out, "lens.npz"), **npz)
+        if args.out:  # after every row: a run cut short keeps what it has
+            os.makedirs(args.out, exist_ok=True)
+            np.savez(os.path.join(args.out, "lens.npz"), **npz)
     out.append(
         f"Set 1 (A_est f = 100, c = (220, 340)), pure-JAX Puma arm, the paper's settings but "
         f"{args.samples} samples per edge (stop when d(T) < {paper.STOP_D_PX} px, at most "
@@ -457,8 +466,9 @@ def cmd_lens(args) -> str:
         + " projection of the corners. Errors at the tool, of the converged trials. *lost at frame 0*: "
         "feature_lost trials whose first image was already lost.\n\n"
         "| k1 | goal shift (px) | n | converged | mean (° / mm) | median (° / mm) | p90 (° / mm) | median steps | "
-        "outcomes | lost at frame 0 | median final d(T) (px) | wall (s, the first incl. compile) | loop steps run |\n"
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|\n" + "\n".join(rows) + "\n"
+        "outcomes | lost at frame 0 | median final d(T) (px) | median (° / mm), trials not lost "
+        "| wall (s, the first incl. compile) | loop steps run |\n"
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n" + "\n".join(rows) + "\n"
     )
     return "".join(out)
 
