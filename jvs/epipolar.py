@@ -37,6 +37,7 @@ import jax.numpy as jnp
 from jvs import camera as cam
 from jvs import lie
 from jvs.fundamental import fundamental_matrix  # the eight-point F, on the design matrix itself
+from jvs.nullspace import smallest_right_singular_vector
 
 # --------------------------------------------------------------------------- small linear algebra
 
@@ -397,6 +398,9 @@ class Context:
       goal_rays: (N, 3) normalised rays ``a_est⁻¹ (u, v, 1)`` of the goal image's corners.
       goal_vps: (K, 3) unit vanishing points of the goal image (pixel coordinates), or None for a
         target without line structure.
+      goal_vps_weighted: (K, 3) the goal image's covariance-weighted vanishing points
+        (:func:`vanishing_points_weighted`; unit, *conditioned* coordinates ``a_est⁻¹ v``), or None.
+      goal_vp_var: (K,) their variances (units of σ²), or None.
       noise_px: () pixel noise σ̂ estimated from the goal image's edge samples
         (:func:`edge_noise_px`; 0 when there are fewer than 3 samples per edge).
       lines_by_direction: static (K, L) edge indices of each line direction (the target's).
@@ -409,6 +413,8 @@ class Context:
     goal: cam.Measurement
     goal_rays: jax.Array
     goal_vps: jax.Array | None
+    goal_vps_weighted: jax.Array | None
+    goal_vp_var: jax.Array | None
     noise_px: jax.Array
     lines_by_direction: tuple = dataclasses.field(metadata=dict(static=True))
     truth: Truth | None = None
@@ -427,12 +433,15 @@ def make_context(a_est: jax.Array, goal: cam.Measurement, lines_by_direction=())
     lines = tuple(tuple(row) for row in lines_by_direction)
     # The target image does not change: its vanishing points are computed once per trial.
     vps = vanishing_points(goal.edge_samples, lines, a_inv) if lines else None
+    vps_w, vp_var = vanishing_points_weighted(goal.edge_samples, lines, a_inv) if lines else (None, None)
     return Context(
         a_est=a_est,
         a_est_inv=a_inv,
         goal=goal,
         goal_rays=cam.homogeneous(goal.corners) @ a_inv.T,
         goal_vps=vps,
+        goal_vps_weighted=vps_w,
+        goal_vp_var=vp_var,
         noise_px=(edge_noise_px(goal.edge_samples) if goal.edge_samples.shape[1] >= 3 else jnp.zeros((), a_est.dtype)),
         lines_by_direction=lines,
     )
@@ -455,6 +464,122 @@ def vanishing_points(samples: jax.Array, lines_by_direction, conditioner: jax.Ar
     idx = jnp.asarray(lines_by_direction)
     v_cond = jax.vmap(vanishing_point)(lines[idx])  # (K, 3)
     return lie.normalize(v_cond @ lie.inv3(conditioner).T)
+
+
+def _line_fits(samples: jax.Array, conditioner: jax.Array):
+    """Total-least-squares lines of every edge with what their covariance needs.
+
+    Args:
+      samples: (E, S, 2) pixel samples along each edge.
+      conditioner: (3, 3) affine map to the coordinates of the fit (e.g. ``a_est⁻¹``).
+
+    Returns:
+      lines: (E, 3) ``(n, −n·c)`` with unit normal n, in conditioned coordinates.
+      centroids: (E, 2) the samples' mean c.
+      tangents: (E, 2) unit line directions.
+      spreads: (E,) mean squared distance of the samples along the line from c (the scatter's
+        larger eigenvalue).
+    """
+    pts = samples @ conditioner[:2, :2].T + conditioner[:2, 2]
+    lines = jax.vmap(fit_line)(pts)
+    centroids = jnp.mean(pts, axis=1)
+    tangents = jnp.stack([-lines[:, 1], lines[:, 0]], axis=1)
+    spreads = jnp.mean(jnp.sum((pts - centroids[:, None, :]) * tangents[:, None, :], -1) ** 2, axis=1)
+    return lines, centroids, tangents, spreads
+
+
+def _tangent_variance(info: jax.Array, v: jax.Array) -> jax.Array:
+    """Variance of a unit point ``v`` on the sphere, summed over the tangent plane, from the
+    information matrix ``info`` (3, 3) of its least-squares fit: ``1/λ₂ + 1/λ₃``, the two
+    eigenvalues other than the one along ``v`` (closed form from trace and adjugate trace)."""
+    lam1 = v @ info @ v
+    tr = jnp.trace(info)
+    tr_adj = 0.5 * (tr**2 - jnp.sum(info * info))
+    s23 = tr - lam1
+    p23 = tr_adj - lam1 * s23
+    return s23 / jnp.maximum(p23, jnp.finfo(info.dtype).tiny)
+
+
+def vanishing_points_weighted(
+    samples: jax.Array, lines_by_direction, conditioner: jax.Array, iterations: int = 2
+) -> tuple[jax.Array, jax.Array]:
+    """Vanishing points from lines weighted by their covariance, and the points' variances.
+
+    A line fitted to S samples of isotropic noise σ (per coordinate) has a normal-angle variance
+    ``σ²/(S s²)`` (``s²`` the samples' spread along it) and an offset variance ``σ²/S`` at its
+    centroid c, so its residual at a homogeneous point v, ``r = n·(v_xy − c v_z)``, has variance
+    ``(σ²/S) [(t·(v_xy − c v_z))²/s² + v_z²]`` (t the line's direction): long, densely sampled
+    lines and lines whose centroid is near the point count more. Each point is the weighted
+    least-squares solution, re-weighted ``iterations`` times from the equal-weight one.
+
+    Args:
+      samples: (E, S, 2) pixel samples along each edge.
+      lines_by_direction: (K, L) static indices of the edges of each direction.
+      conditioner: (3, 3) affine map to well-conditioned coordinates (``a_est⁻¹``).
+      iterations: re-weightings (static).
+
+    Returns:
+      vps: (K, 3) unit vanishing points in *conditioned* coordinates.
+      var: (K,) each point's tangent-plane variance in units of σ² (conditioned coordinates).
+    """
+    lines, centroids, tangents, spreads = _line_fits(samples, conditioner)
+    s = samples.shape[1]
+    idx = jnp.asarray(lines_by_direction)
+
+    def one(l, c, t, spread):
+        v = vanishing_point(l)
+        for _ in range(iterations + 1):
+            off = jnp.sum(t * (v[:2] - c * v[2]), axis=1)
+            var = (off**2 / jnp.maximum(spread, jnp.finfo(l.dtype).tiny) + v[2] ** 2) / s
+            info = (l / var[:, None]).T @ l
+            v = _smallest_eigvec(info)
+        return v, _tangent_variance(info, v)
+
+    return jax.vmap(one)(lines[idx], centroids[idx], tangents[idx], spreads[idx])
+
+
+def m_from_vanishing_and_epipolar(
+    p_current: jax.Array,
+    p_target: jax.Array,
+    var_current: jax.Array,
+    var_target: jax.Array,
+    rays_target: jax.Array | None = None,
+    rays_current: jax.Array | None = None,
+    u_target: jax.Array | None = None,
+) -> jax.Array:
+    """``M = a_est⁻¹ H∞ a_est`` by a weighted DLT on vanishing points and, optionally, F.
+
+    Every row is scaled to unit noise (in units of the pixel σ, conditioned coordinates):
+
+    * each vanishing-point pair gives the three rows of ``q × (M p) = 0`` (eq 6 on unit points),
+      weighted by ``1/√((var_p + var_q)/2)``;
+    * with ``rays_*`` and the target image's epipole ``u_target`` (``∝ ÃT``, from F): each corner
+      gives ``det[m1, M m2, u] = 0`` — de-rotated, it lies on its epipolar line, i.e. ``F ∝
+      [u]ₓ M`` in normalised coordinates — weighted as a point-to-plane angle noisy in both
+      images (variance 2). This is H∞ constrained by F (``H = [e]ₓF + e aᵀ``), softly: the 8
+      unknowns become 5 fixed by the corners and 3 by the vanishing points. As T → 0 the epipole
+      becomes arbitrary, but so does the constraint: ``m1 ∝ M m2`` satisfies it for every u, so
+      the rows stay consistent with the true M and the estimate degrades gracefully to the
+      vanishing-point one.
+
+    Args:
+      p_current, p_target: (K, 3) unit vanishing points (conditioned coordinates).
+      var_current, var_target: (K,) their variances (:func:`vanishing_points_weighted`).
+      rays_target, rays_current: optional (N, 3) normalised rays of the corners.
+      u_target: optional (3,) unit ``a_est⁻¹ e_target``.
+
+    Returns:
+      (3, 3) M, det 1.
+    """
+    w_vp = jax.lax.rsqrt(0.5 * (var_current + var_target))
+    rows = jax.vmap(lambda qi, pi: (lie.hat(qi)[:, :, None] * pi[None, None, :]).reshape(3, 9))(p_target, p_current)
+    design = (rows * w_vp[:, None, None]).reshape(-1, 9)
+    if rays_target is not None:
+        n = lie.normalize(jnp.cross(rays_target, u_target))
+        m2 = lie.normalize(rays_current)
+        epi = (n[:, :, None] * m2[:, None, :]).reshape(-1, 9) * jnp.sqrt(0.5)
+        design = jnp.concatenate([design, epi], axis=0)
+    return _det1(smallest_right_singular_vector(design).reshape(3, 3))
 
 
 def _finish(ctx: Context, current: cam.Measurement, h_inf, theta, axis, t1, t2, f=None) -> Estimate:
@@ -504,6 +629,39 @@ def estimate_vanishing(ctx: Context, current: cam.Measurement, key: jax.Array) -
     h_inf = h_infinity_from_vanishing_points(v_cur, ctx.goal_vps, conditioner=ctx.a_est_inv)
     f = fundamental_matrix(ctx.goal.corners, current.corners)
     return _finish(ctx, current, h_inf, *_directions(ctx, _rays(ctx, current), f, h_inf), f=f)
+
+
+def _weighted_vps(ctx: Context, current: cam.Measurement):
+    """The current image's weighted vanishing points beside the goal image's:
+    ``(p_current, p_target, var_current, var_target)``."""
+    if ctx.goal_vps_weighted is None or ctx.goal_vp_var is None:
+        raise ValueError("the weighted vanishing estimators need a target with line directions (lines_by_direction)")
+    p_cur, var_cur = vanishing_points_weighted(current.edge_samples, ctx.lines_by_direction, ctx.a_est_inv)
+    return p_cur, ctx.goal_vps_weighted, var_cur, ctx.goal_vp_var
+
+
+def estimate_vanishing_weighted(ctx: Context, current: cam.Measurement, key: jax.Array) -> Estimate:
+    """The paper's pipeline with the lines and vanishing points weighted by their covariance
+    (:func:`vanishing_points_weighted`, :func:`m_from_vanishing_and_epipolar` without F's rows);
+    F and the epipoles as in :func:`estimate_vanishing`. ``key`` is unused."""
+    rays = _rays(ctx, current)
+    h_inf = _det1(ctx.a_est @ m_from_vanishing_and_epipolar(*_weighted_vps(ctx, current)) @ ctx.a_est_inv)
+    f = fundamental_matrix(ctx.goal.corners, current.corners)
+    return _finish(ctx, current, h_inf, *_directions(ctx, rays, f, h_inf), f=f)
+
+
+def estimate_vanishing_f(ctx: Context, current: cam.Measurement, key: jax.Array) -> Estimate:
+    """H∞ constrained by F: the weighted vanishing-point rows plus one epipolar row per corner
+    (:func:`m_from_vanishing_and_epipolar`), the epipole from the eight-point F. ``key`` is
+    unused."""
+    f = fundamental_matrix(ctx.goal.corners, current.corners)
+    e_target, _ = epipoles(f)
+    rays = _rays(ctx, current)
+    vps = _weighted_vps(ctx, current)
+    u = lie.normalize(ctx.a_est_inv @ e_target)
+    m = m_from_vanishing_and_epipolar(*vps, ctx.goal_rays, rays, u)
+    h_inf = _det1(ctx.a_est @ m @ ctx.a_est_inv)
+    return _finish(ctx, current, h_inf, *_directions(ctx, rays, f, h_inf), f=f)
 
 
 def rotation_from_essential(f: jax.Array, a_est: jax.Array, x_target: jax.Array, x_current: jax.Array) -> jax.Array:
@@ -589,6 +747,8 @@ class Estimator(NamedTuple):
 #: Name → estimator. A new estimator is one function of the signature above plus one line here.
 ESTIMATORS: dict[str, Estimator] = {
     "vanishing": Estimator(estimate_vanishing, needs_lines=True, min_points=8),
+    "vanishing_weighted": Estimator(estimate_vanishing_weighted, needs_lines=True, min_points=8),
+    "vanishing_f": Estimator(estimate_vanishing_f, needs_lines=True, min_points=8),
     "essential": Estimator(estimate_essential, min_points=8),
     "oracle": Estimator(estimate_oracle, reads_truth=True),
 }

@@ -20,7 +20,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jvs import camera as cam
-from jvs import control, epipolar, lie, stability
+from jvs import control, epipolar, filtering, lie, stability
 from jvs.outcomes import Outcome
 from jvs.plants.base import Plant
 from jvs.targets import Target
@@ -95,6 +95,19 @@ class LoopConfig:
       gamma: weight of ‖T‖² in the Lyapunov function (1/m²), for the metrics.
       keep_trajectory: also return per-step arrays.
       oracle_noise: perturbation (rad) of the oracle estimator.
+      floor_samples: K > 0 measures d(T)'s noise floor d₀ before the first step, from the
+        pixels alone: K synthetic frames at the goal (the goal image plus √2·σ̂ white noise, σ̂
+        the goal image's line-fit noise) through the trial's own estimator, ``d₀ = RMS d``
+        (times ``√(g/(2 − g))`` with the filter's gain g). 0 (default): ``d₀ = 2√N σ̂``, the
+        pixel noise alone (which misses the error of H∞, the larger part).
+      debias_d: the law and the stop rule see ``√max(d² − d₀², 0)`` instead of d: near the goal
+        the commanded speed then falls to 0 instead of to ``k_v d₀`` in a random direction.
+      stop_hold: the stop rule must hold on this many consecutive steps (1: the first one, the
+        paper's); under noise a single frame's d(T) can dip below the threshold far from the
+        goal, several in a row hardly ever.
+      filter_gain: g of the temporal filter (:mod:`jvs.filtering`): each step's estimate is fused
+        with the last one carried forward by the commanded twist, weight g on the new one; 1
+        (default) is no filter. Not applied to estimators that read the truth.
       early_exit: end the rollout once the trial (under vmap: every trial of the batch) has
         stopped, with a ``lax.while_loop``; faster for sweeps, but not reverse-differentiable
         and ignored with ``keep_trajectory``.
@@ -112,6 +125,10 @@ class LoopConfig:
     gamma: float = 1.0
     keep_trajectory: bool = False
     oracle_noise: float = 0.0
+    floor_samples: int = 0
+    debias_d: bool = False
+    stop_hold: int = 1
+    filter_gain: float = 1.0
     early_exit: bool = False
 
     def __post_init__(self):
@@ -131,6 +148,9 @@ class LoopConfig:
             ("stop_feature_px", self.stop_feature_px >= 0, "≥ 0"),
             ("gamma", self.gamma >= 0, "≥ 0"),
             ("oracle_noise", self.oracle_noise >= 0, "≥ 0"),
+            ("floor_samples", isinstance(self.floor_samples, int) and self.floor_samples >= 0, "an integer ≥ 0"),
+            ("stop_hold", isinstance(self.stop_hold, int) and self.stop_hold >= 1, "an integer ≥ 1"),
+            ("filter_gain", 0 < self.filter_gain <= 1, "in (0, 1]"),
         )
         for name, ok, rule in checks:
             if not ok:
@@ -191,6 +211,9 @@ class LoopState(NamedTuple):
       d_last: () the last d(T) while running.
       last_corners: (N, 2) the last frame's tracked corners, the tracker's prediction for the
         next frame (image mode); None for the ideal camera.
+      memory: the temporal filter's :class:`jvs.filtering.Memory` (unused with ``filter_gain`` 1).
+      twist: (6,) the last commanded twist (the filter's prediction input).
+      held: () int32 consecutive steps the stop rule has held (``stop_hold``).
     """
 
     plant: Any
@@ -201,6 +224,9 @@ class LoopState(NamedTuple):
     lyap_rate_min: jax.Array
     d_last: jax.Array
     last_corners: jax.Array | None = None
+    memory: filtering.Memory | None = None
+    twist: jax.Array | None = None
+    held: jax.Array | None = None
 
 
 @jax.tree_util.register_dataclass
@@ -216,6 +242,7 @@ class Prepared:
       key_run: PRNG key of the per-step noise.
       stop_theta: () the θ threshold of the stop rule (rad).
       stop_d: () the d(T) threshold of the stop rule (px), noise-aware with ``stop_noise_factor``.
+      d_floor: () d(T)'s noise floor d₀ (px; see ``LoopConfig.floor_samples``).
     """
 
     mount: lie.Pose
@@ -225,6 +252,7 @@ class Prepared:
     key_run: jax.Array
     stop_theta: jax.Array
     stop_d: jax.Array
+    d_floor: jax.Array
 
 
 def observe(
@@ -269,10 +297,10 @@ def prepare(scene: Scene, trial: Trial, cfg: LoopConfig) -> Prepared:
         cfg.samples_per_edge,
     )
     ctx = epipolar.make_context(trial.calibration.a_est, goal_meas, scene.target.lines_by_direction)
-    n_corners = scene.target.corners.shape[0]
+    d_floor = noise_floor(scene, trial, cfg, ctx)
     stop_d = jnp.asarray(cfg.stop_d_px, dtype)
-    if cfg.stop_noise_factor > 0:  # d(T)'s noise floor: 2N coordinates, noisy in both images
-        stop_d = jnp.maximum(stop_d, cfg.stop_noise_factor * 2.0 * np.sqrt(n_corners) * ctx.noise_px)
+    if cfg.stop_noise_factor > 0:
+        stop_d = jnp.maximum(stop_d, cfg.stop_noise_factor * d_floor)
     return Prepared(
         mount=cam.mount_pose(trial.calibration),
         goal_tool=goal_tool_pose(scene, trial.calibration),
@@ -281,7 +309,42 @@ def prepare(scene: Scene, trial: Trial, cfg: LoopConfig) -> Prepared:
         key_run=key_run,
         stop_theta=jnp.deg2rad(jnp.asarray(cfg.stop_theta_deg, dtype)),
         stop_d=stop_d,
+        d_floor=d_floor,
     )
+
+
+def noise_floor(scene: Scene, trial: Trial, cfg: LoopConfig, ctx: epipolar.Context) -> jax.Array:
+    """d(T)'s noise floor d₀ at the goal (px), from the goal image and σ̂ only (no truth).
+
+    ``2√N σ̂`` (2N coordinates, noisy in both images) with ``cfg.floor_samples`` 0; otherwise the
+    RMS d(T) of the trial's estimator on K synthetic goal frames: the goal measurement plus white
+    noise of √2·σ̂ (a pair of independent frames differs by √2 σ), scaled by the filter's
+    ``√(g/(2 − g))``.
+    """
+    estimator = epipolar.ESTIMATORS[cfg.estimator]
+    n_corners = scene.target.corners.shape[0]
+    pixel_floor = 2.0 * np.sqrt(n_corners) * ctx.noise_px
+    if cfg.floor_samples == 0 or estimator.reads_truth or not control.LAWS[cfg.law].needs_estimate:
+        return pixel_floor
+    goal = ctx.goal
+    sigma = np.sqrt(2.0) * ctx.noise_px
+
+    def d_of(key):
+        k1, k2, k3 = jax.random.split(key, 3)
+        frame = cam.Measurement(
+            goal.corners + sigma * jax.random.normal(k1, goal.corners.shape, goal.corners.dtype),
+            goal.edge_samples + sigma * jax.random.normal(k2, goal.edge_samples.shape, goal.corners.dtype),
+            goal.valid,
+        )
+        est = estimator.estimate(ctx, frame, k3)
+        return jnp.where(est.ok, est.d, 0.0)
+
+    keys = jax.random.split(jax.random.fold_in(trial.key, 0x0F100), cfg.floor_samples)
+    d = jax.vmap(d_of)(keys)
+    floor = jnp.sqrt(jnp.mean(d * d))
+    if cfg.filter_gain < 1:
+        floor = floor * np.sqrt(cfg.filter_gain / (2.0 - cfg.filter_gain))
+    return floor
 
 
 def _lyapunov(scene: Scene, prep: Prepared, tool: lie.Pose, gamma: float) -> jax.Array:
@@ -309,9 +372,17 @@ def step(plant: Plant, scene: Scene, trial: Trial, cfg: LoopConfig, prep: Prepar
         ctx = dataclasses.replace(
             ctx, truth=epipolar.Truth(scene.goal_camera.inverse().compose(cam_pose), scene.camera.a, noise)
         )
+    memory = state.memory
     if law.needs_estimate:  # a law that needs no pose estimate (IBVS) runs none
         with jax.named_scope("estimate"):
             est = estimator.estimate(ctx, meas, k_est)
+            if cfg.filter_gain < 1 and not estimator.reads_truth and memory is not None:
+                predicted = filtering.predict(memory, state.twist, cfg.dt, ctx)
+                est, memory = filtering.fuse(predicted, est, cfg.filter_gain, ctx, meas)
+        if cfg.debias_d:  # d(T) with its noise floor removed (in quadrature)
+            excess = est.d**2 - prep.d_floor**2
+            pos = excess > 0
+            est = dataclasses.replace(est, d=jnp.where(pos, jnp.sqrt(jnp.where(pos, excess, 1.0)), 0.0))
     else:
         est = control.no_estimate(prep.samples.dtype)
     with jax.named_scope("control"):
@@ -323,6 +394,8 @@ def step(plant: Plant, scene: Scene, trial: Trial, cfg: LoopConfig, prep: Prepar
         prep.stop_d, prep.stop_theta, jnp.asarray(cfg.stop_feature_px, prep.samples.dtype)
     )
     converged, residual = law.stop(trial.gains, ctx, meas, est, thresholds)  # the law's own rule
+    held = jnp.where(converged, state.held + 1, 0).astype(jnp.int32)
+    converged = held >= cfg.stop_hold
     code = jnp.where(
         ~meas.valid,
         Outcome.FEATURE_LOST,
@@ -352,6 +425,9 @@ def step(plant: Plant, scene: Scene, trial: Trial, cfg: LoopConfig, prep: Prepar
         lyap_rate_min=jnp.where(keep, jnp.minimum(state.lyap_rate_min, rate), state.lyap_rate_min),
         d_last=jnp.where(done, state.d_last, residual),
         last_corners=None if state.last_corners is None else jnp.where(done, state.last_corners, meas.corners),
+        memory=jax.tree.map(lambda n, o: jnp.where(done, o, n), memory, state.memory),
+        twist=jnp.where(done, state.twist, twist),
+        held=held,
     )
     out = None
     if cfg.keep_trajectory:
@@ -383,6 +459,9 @@ def initial_state(plant: Plant, scene: Scene, trial: Trial, prep: Prepared) -> L
         lyap_rate_min=jnp.asarray(jnp.inf, dtype),
         d_last=jnp.zeros((), dtype),
         last_corners=detect(scene, first_camera),
+        memory=filtering.Memory.empty(dtype),
+        twist=jnp.zeros(6, dtype),
+        held=jnp.int32(0),
     )
 
 

@@ -1,0 +1,102 @@
+"""Closed loop under pixel noise: estimators × filter × stop rule on the paper's three sets (issue 12).
+
+    python experiments/noise_closed_loop.py --trials 1000 --sigmas 0 0.1 0.25 0.5 1
+    python experiments/noise_closed_loop.py --trials 64 --sigmas 0.5 --variants paper best
+
+The paper's calibration sets 1–3 (``jvs.paper.SETS``, random starts 3–10° / 20–60 mm), the
+kinematic plant, float32, early exit. A *variant* is an estimator, a filter gain and a stop rule:
+
+* ``paper``: the vanishing estimator, no filter, d(T) < 15 px (the reproduction's fixed rule);
+* ``paper_noise``: the vanishing estimator, no filter, the noise-aware stop (factor 2);
+* ``f``: ``vanishing_f`` (H∞ constrained by F and the corners' transfer), no filter, noise-aware;
+* ``f_hold``: ``vanishing_f``, the noise-aware stop held for 5 consecutive steps;
+* ``f_filter``: as ``f_hold`` with the temporal filter (gain 0.3);
+* ``floor``: ``vanishing_f``, d(T)'s floor d₀ measured on 16 synthetic goal frames, d debiased
+  (``√(d² − d₀²)``), stop when that is below 1.5 d₀ for 3 steps;
+* ``floor_filter``: as ``floor`` with the temporal filter (gain 0.3).
+
+Prints one row per (σ, variant, set): convergence rate, median steps, final tool errors (median
+/ q95, all trials) and the share of trials that stopped converged within 0.3° and 3 mm.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import jax
+import numpy as np
+
+from jvs import control, loop, paper, sweep
+from jvs.plants.kinematic import KinematicPlant
+
+BASE = dict(max_steps=600, samples_per_edge=8, stop_theta_deg=0.5, early_exit=True)
+VARIANTS = {
+    "paper": dict(estimator="vanishing", stop_d_px=paper.STOP_D_PX, stop_theta_deg=180.0, samples_per_edge=32),
+    "paper_noise": dict(estimator="vanishing", stop_d_px=1.0, stop_noise_factor=2.0),
+    "f": dict(estimator="vanishing_f", stop_d_px=1.0, stop_noise_factor=2.0),
+    "f_hold": dict(estimator="vanishing_f", stop_d_px=1.0, stop_noise_factor=2.0, stop_hold=5),
+    "f_filter": dict(estimator="vanishing_f", stop_d_px=1.0, stop_noise_factor=2.0, stop_hold=5, filter_gain=0.3),
+    "floor": dict(
+        estimator="vanishing_f", stop_d_px=1.0, stop_noise_factor=1.5, floor_samples=16, debias_d=True, stop_hold=3
+    ),
+    "floor_filter": dict(
+        estimator="vanishing_f",
+        stop_d_px=1.0,
+        stop_noise_factor=1.5,
+        floor_samples=16,
+        debias_d=True,
+        stop_hold=3,
+        filter_gain=0.3,
+    ),
+}
+
+
+def main(argv=None) -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--trials", type=int, default=200, help="trials per set")
+    p.add_argument("--sigmas", type=float, nargs="+", default=[0.0, 0.1, 0.25, 0.5, 1.0])
+    p.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=list(VARIANTS))
+    p.add_argument("--max-steps", type=int, default=BASE["max_steps"])
+    p.add_argument("--block", type=int, default=256)
+    p.add_argument("--sets", type=int, nargs="+", default=[1, 2, 3], choices=(1, 2, 3))
+    p.add_argument(
+        "--set", help="override one setting of every variant, e.g. filter_gain=0.2", action="append", default=[]
+    )
+    args = p.parse_args(argv)
+    scene = loop.default_scene()
+    plant = KinematicPlant()
+    extra = {}
+    for kv in args.set:
+        k, v = kv.split("=")
+        extra[k] = type(getattr(loop.LoopConfig(), k))(v)
+    print(
+        f"{args.trials} trials per set, kinematic plant, float32, JAX {jax.__version__} on {jax.devices()[0].device_kind}\n"
+    )
+    print(
+        "| σ (px) | variant | set | converged | median steps | rot err med / q95 (°) | trans err med / q95 (mm) | within 0.3° & 3 mm |"
+    )
+    print("|---|---|---|---|---|---|---|---|")
+    for sigma in args.sigmas:
+        for name in args.variants:
+            cfg = loop.LoopConfig(**{**BASE, "max_steps": args.max_steps, **VARIANTS[name], **extra})
+            for i, ts in enumerate(paper.SETS):
+                if i + 1 not in args.sets:
+                    continue
+                trials = paper.trials_for(ts, args.trials, 1000 + i, control.Gains.default(), sigma)
+                t0 = time.perf_counter()
+                m = sweep.sweep(plant, scene, trials, cfg, block_size=min(args.block, args.trials), progress=False)
+                r, t = m["rot_err_deg"], m["trans_err_mm"]
+                conv = m["outcome"] == 0
+                within = np.mean(conv & (r <= 0.3) & (t <= 3.0))
+                print(
+                    f"| {sigma} | {name} | {i + 1} | {np.mean(conv):.3f} | {np.median(m['steps']):.0f} | "
+                    f"{np.median(r):.3f} / {np.quantile(r, 0.95):.3f} | {np.median(t):.2f} / {np.quantile(t, 0.95):.2f} | "
+                    f"{within:.3f} |",
+                    flush=True,
+                )
+                print(f"  ({time.perf_counter() - t0:.0f} s)", flush=True, file=__import__("sys").stderr)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,186 @@
+"""The noise-robust estimators and the temporal filter of issue 12 (``vanishing_weighted``,
+``vanishing_f``, :mod:`jvs.filtering`, ``LoopConfig.stop_hold``).
+
+Exactness is checked against the independent ground truth of ``test_epipolar``; the noise claims
+on a fixed pose set at σ = 0.5 px (the rows of docs/estimation.md, whose table has 200 poses);
+the filter on frames taken at a standstill.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from conftest import A_EST_GENERIC
+from test_epipolar import _angle_between, _make_batch, _poses, _truth
+
+from jvs import camera as cam
+from jvs import control, filtering, lie, loop
+from jvs import epipolar as ep
+from jvs.plants.kinematic import KinematicPlant
+
+KEY = jax.random.PRNGKey(0)
+NEW = ("vanishing_weighted", "vanishing_f")
+
+
+@pytest.mark.parametrize("name", NEW)
+def test_new_estimators_exact_noise_free_f64(scene64, name):
+    rv, t = _poses(np.random.default_rng(3), 24)
+    goal, cur, in_front = _make_batch(scene64, rv, t, jnp.float64)
+    ctx = ep.make_context(jnp.asarray(A_EST_GENERIC), goal, scene64.target.lines_by_direction)
+    est = jax.jit(jax.vmap(lambda c: ep.ESTIMATORS[name].estimate(ctx, c, KEY)))(cur)
+    tr = _truth(np.asarray(scene64.camera.a), A_EST_GENERIC, rv, t)
+    m = in_front
+    assert m.sum() >= 20 and bool(jnp.all(est.ok))
+    assert np.abs(np.asarray(est.theta) - tr["theta"])[m].max() < 1e-9
+    assert _angle_between(est.axis, tr["axis"])[m].max() < 1e-9
+    h = np.asarray(est.h_inf)
+    assert (np.abs(h - tr["h"]).max(axis=(1, 2)) / np.abs(tr["h"]).max(axis=(1, 2)))[m].max() < 1e-9
+    assert _angle_between(est.t_current, tr["t_current"])[m].max() < 1e-9
+
+
+def _noisy(scene, n, sigma, samples, seed, scale=1.0):
+    """n displacements (as estimators_noise.py) imaged with noise; the goal imaged twice."""
+    rng = np.random.default_rng(seed)
+    rv, t = _poses(rng, n)
+    rv, t = scale * rv, scale * t
+    es = scene.target.edge_samples(samples)
+    keys = jax.random.split(jax.random.PRNGKey(seed), 3 * n).reshape(n, 3, 2)
+
+    def one(rv, t, k):
+        pose = scene.goal_camera.compose(lie.Pose(lie.so3_exp(rv), t))
+        sig = jnp.asarray(sigma, rv.dtype)
+        goal = cam.observe(scene.camera, scene.goal_camera, scene.target.corners, es, k[0], sig)
+        current = cam.observe(scene.camera, pose, scene.target.corners, es, k[1], sig)
+        again = cam.observe(scene.camera, scene.goal_camera, scene.target.corners, es, k[2], sig)
+        return goal, current, again
+
+    dtype = scene.target.corners.dtype
+    goal, current, again = jax.vmap(one)(jnp.asarray(rv, dtype), jnp.asarray(t, dtype), keys)
+    return rv, t, goal, current, again
+
+
+def _errors(scene, name, data):
+    """θ errors (deg) at the displacements and d(T) at the goal (px)."""
+    rv, t, goal, current, again = data
+    a = scene.camera.a
+    fn = ep.ESTIMATORS[name].estimate
+
+    def one(g, c, ag):
+        ctx = ep.make_context(a, g, scene.target.lines_by_direction)
+        return fn(ctx, c, KEY).theta, fn(ctx, ag, KEY).d
+
+    theta, d_goal = jax.jit(jax.vmap(one))(goal, current, again)
+    err = np.rad2deg(np.asarray(theta, np.float64) - np.linalg.norm(rv, axis=1))
+    return err, np.asarray(d_goal)
+
+
+@pytest.fixture(scope="module")
+def noisy_pose_set(scene32):
+    return _noisy(scene32, 96, 0.5, 8, seed=11)
+
+
+def test_f_constrained_h_inf_beats_the_papers_under_noise(scene32, noisy_pose_set):
+    err_v, d_v = _errors(scene32, "vanishing", noisy_pose_set)
+    err_f, d_f = _errors(scene32, "vanishing_f", noisy_pose_set)
+    # docs/estimation.md (200 poses, σ = 0.5): θ RMS 0.85° → 0.64°, d(T) floor 66 → 33 px
+    assert np.sqrt(np.mean(err_f**2)) < 0.9 * np.sqrt(np.mean(err_v**2))
+    assert np.median(d_f) < 0.7 * np.median(d_v)
+
+
+def test_error_decreases_with_samples_per_edge(scene32):
+    rms = []
+    for samples in (3, 24):
+        err, _ = _errors(scene32, "vanishing_f", _noisy(scene32, 64, 0.5, samples, seed=5))
+        rms.append(np.sqrt(np.mean(err**2)))
+    assert rms[1] < 0.8 * rms[0]
+
+
+def test_gradients_finite_through_new_estimators(scene32, noisy_pose_set):
+    _, _, goal, current, _ = noisy_pose_set
+    g0, c0 = jax.tree.map(lambda x: x[0], goal), jax.tree.map(lambda x: x[0], current)
+
+    def loss(a_est, name):
+        est = ep.ESTIMATORS[name].estimate(ep.make_context(a_est, g0, scene32.target.lines_by_direction), c0, KEY)
+        return est.theta + 1e-3 * est.d + jnp.sum(est.t_current)
+
+    for name in NEW:
+        grad = jax.jit(jax.grad(loss), static_argnums=1)(scene32.camera.a, name)
+        assert bool(jnp.all(jnp.isfinite(grad))) and float(jnp.abs(grad).max()) > 0
+
+
+def _standstill_frames(scene, n_frames, sigma):
+    es = scene.target.edge_samples(8)
+    sig = jnp.asarray(sigma, scene.target.corners.dtype)
+    keys = jax.random.split(jax.random.PRNGKey(2), n_frames + 1)
+    goal = cam.observe(scene.camera, scene.goal_camera, scene.target.corners, es, keys[0], sig)
+    frames = jax.vmap(lambda k: cam.observe(scene.camera, scene.goal_camera, scene.target.corners, es, k, sig))(
+        keys[1:]
+    )
+    return goal, frames
+
+
+def _filtered_run(ctx, frames, gain, dtype):
+    """‖H∞ − I‖ (the true H∞ is I) of every frame, raw and filtered, and the filtered d(T) (no
+    motion: the commanded twist is 0). θ̂ would do badly here: at θ = 0 noise clips it to 0."""
+
+    def body(memory, frame):
+        raw = ep.estimate_vanishing_f(ctx, frame, KEY)
+        pred = filtering.predict(memory, jnp.zeros(6, dtype), 0.04, ctx)
+        fused, memory = filtering.fuse(pred, raw, gain, ctx, frame)
+        eye = jnp.eye(3, dtype=dtype)
+        return memory, (jnp.linalg.norm(raw.h_inf - eye), jnp.linalg.norm(fused.h_inf - eye), fused.d)
+
+    _, out = jax.lax.scan(body, filtering.Memory.empty(dtype), frames)
+    return out
+
+
+def test_filter_averages_noise_at_a_standstill(scene32):
+    goal, frames = _standstill_frames(scene32, 60, 0.5)
+    ctx = ep.make_context(scene32.camera.a, goal, scene32.target.lines_by_direction)
+    raw, fused, _ = jax.jit(lambda f: _filtered_run(ctx, f, 0.2, jnp.float32))(frames)
+    raw, fused = np.asarray(raw)[20:], np.asarray(fused)[20:]
+    # exponential smoothing with g = 0.2 keeps g/(2−g) = 1/9 of the variance: σ × 1/3
+    assert np.sqrt(np.mean(fused**2)) < 0.6 * np.sqrt(np.mean(raw**2))
+
+
+def test_filter_never_reads_the_true_pose(scene32):
+    goal, frames = _standstill_frames(scene32, 8, 0.5)
+    ctx = ep.make_context(scene32.camera.a, goal, scene32.target.lines_by_direction)
+    nan = jnp.full((3, 3), jnp.nan, jnp.float32)
+    poisoned = dataclasses.replace(
+        ctx, truth=ep.Truth(lie.Pose(nan, jnp.full(3, jnp.nan, jnp.float32)), nan, jnp.float32(jnp.nan))
+    )
+    clean = jax.jit(lambda f: _filtered_run(ctx, f, 0.3, jnp.float32))(frames)
+    dirty = jax.jit(lambda f: _filtered_run(poisoned, f, 0.3, jnp.float32))(frames)
+    for a, b in zip(clean, dirty):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+
+
+def test_stop_hold_in_the_loop(scene32):
+    trial = jax.tree.map(lambda x: x[0], _paper_trial())
+    run = jax.jit(loop.run_trial, static_argnums=(0, 3))
+    base = loop.LoopConfig(estimator="oracle", max_steps=300, stop_d_px=2.0, stop_theta_deg=0.5)
+    one = run(KinematicPlant(), scene32, trial, base)
+    held = run(KinematicPlant(), scene32, trial, dataclasses.replace(base, stop_hold=4))
+    assert int(one.outcome) == int(held.outcome) == 0
+    # noise-free d(T) and θ fall monotonically near the goal: the rule holds from its first step on
+    assert int(held.steps) == int(one.steps) + 3
+
+
+def test_filter_in_the_loop_converges_noise_free(scene32):
+    trial = jax.tree.map(lambda x: x[0], _paper_trial())
+    cfg = loop.LoopConfig(estimator="vanishing_f", max_steps=300, stop_d_px=2.0, stop_theta_deg=0.5, filter_gain=0.5)
+    res = jax.jit(loop.run_trial, static_argnums=(0, 3))(KinematicPlant(), scene32, trial, cfg)
+    # the same stop as without the filter (set 3, measured: 208 steps, 1.52 mm, both ways)
+    assert int(res.outcome) == 0 and 150 < int(res.steps) < 260
+    assert float(res.d_final) < 2.0 and float(res.trans_err_mm) < 2.0
+
+
+def _paper_trial():
+    from jvs import paper
+
+    return paper.trials_for(paper.SETS[2], 1, 0, control.Gains.default(), 0.0)
