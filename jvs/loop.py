@@ -323,11 +323,11 @@ def noise_floor(scene: Scene, trial: Trial, cfg: LoopConfig, ctx: epipolar.Conte
     """
     estimator = epipolar.ESTIMATORS[cfg.estimator]
     n_corners = scene.target.corners.shape[0]
-    pixel_floor = 2.0 * np.sqrt(n_corners) * ctx.noise_px
+    pixel_floor = 2.0 * float(np.sqrt(n_corners)) * ctx.noise_px
     if cfg.floor_samples == 0 or estimator.reads_truth or not control.LAWS[cfg.law].needs_estimate:
         return pixel_floor
     goal = ctx.goal
-    sigma = np.sqrt(2.0) * ctx.noise_px
+    sigma = float(np.sqrt(2.0)) * ctx.noise_px
 
     def d_of(key):
         k1, k2, k3 = jax.random.split(key, 3)
@@ -343,7 +343,7 @@ def noise_floor(scene: Scene, trial: Trial, cfg: LoopConfig, ctx: epipolar.Conte
     d = jax.vmap(d_of)(keys)
     floor = jnp.sqrt(jnp.mean(d * d))
     if cfg.filter_gain < 1:
-        floor = floor * np.sqrt(cfg.filter_gain / (2.0 - cfg.filter_gain))
+        floor = floor * float(np.sqrt(cfg.filter_gain / (2.0 - cfg.filter_gain)))
     return floor
 
 
