@@ -108,6 +108,9 @@ class LoopConfig:
       filter_gain: g of the temporal filter (:mod:`jvs.filtering`): each step's estimate is fused
         with the last one carried forward by the commanded twist, weight g on the new one; 1
         (default) is no filter. Not applied to estimators that read the truth.
+      checkpoint: rematerialise each step in the reverse pass (``jax.checkpoint`` on the scan
+        body): reverse-mode memory per trial-step falls from ≈ 31 kB to the carry's ≈ 50 B for
+        about 1.8× the time per gradient (BENCHMARKS.md, session 3); no effect on values.
       early_exit: end the rollout once the trial (under vmap: every trial of the batch) has
         stopped, with a ``lax.while_loop``; faster for sweeps, but not reverse-differentiable
         and ignored with ``keep_trajectory``.
@@ -129,6 +132,7 @@ class LoopConfig:
     debias_d: bool = False
     stop_hold: int = 1
     filter_gain: float = 1.0
+    checkpoint: bool = False
     early_exit: bool = False
 
     def __post_init__(self):
@@ -520,6 +524,8 @@ def run_trial(plant: Plant, scene: Scene, trial: Trial, cfg: LoopConfig) -> Resu
     prep = prepare(scene, trial, cfg)
     state0 = initial_state(plant, scene, trial, prep)
     body = functools.partial(step, plant, scene, trial, cfg, prep)
+    if cfg.checkpoint:
+        body = jax.checkpoint(body)
     if cfg.early_exit and not cfg.keep_trajectory:
         # vmap turns the predicate into "any trial of the batch still running", so a batch stops
         # once its slowest trial has; not reverse-differentiable (a while_loop).

@@ -83,20 +83,22 @@ def noisy_pose_set(scene32):
     return _noisy(scene32, 96, 0.5, 8, seed=11)
 
 
-def test_f_constrained_h_inf_beats_the_papers_under_noise(scene32, noisy_pose_set):
+@pytest.fixture(scope="module")
+def f_errors(scene32, noisy_pose_set):
+    return _errors(scene32, "vanishing_f", noisy_pose_set)
+
+
+def test_f_constrained_h_inf_beats_the_papers_under_noise(scene32, noisy_pose_set, f_errors):
     err_v, d_v = _errors(scene32, "vanishing", noisy_pose_set)
-    err_f, d_f = _errors(scene32, "vanishing_f", noisy_pose_set)
+    err_f, d_f = f_errors
     # docs/estimation.md (200 poses, σ = 0.5): θ RMS 0.85° → 0.64°, d(T) floor 66 → 33 px
     assert np.sqrt(np.mean(err_f**2)) < 0.9 * np.sqrt(np.mean(err_v**2))
     assert np.median(d_f) < 0.7 * np.median(d_v)
 
 
-def test_error_decreases_with_samples_per_edge(scene32):
-    rms = []
-    for samples in (3, 24):
-        err, _ = _errors(scene32, "vanishing_f", _noisy(scene32, 64, 0.5, samples, seed=5))
-        rms.append(np.sqrt(np.mean(err**2)))
-    assert rms[1] < 0.8 * rms[0]
+def test_error_decreases_with_samples_per_edge(scene32, f_errors):
+    err_32, _ = _errors(scene32, "vanishing_f", _noisy(scene32, 96, 0.5, 32, seed=11))
+    assert np.sqrt(np.mean(err_32**2)) < 0.8 * np.sqrt(np.mean(f_errors[0] ** 2))  # 8 → 32 samples
 
 
 def test_gradients_finite_through_new_estimators(scene32, noisy_pose_set):
@@ -107,9 +109,8 @@ def test_gradients_finite_through_new_estimators(scene32, noisy_pose_set):
         est = ep.ESTIMATORS[name].estimate(ep.make_context(a_est, g0, scene32.target.lines_by_direction), c0, KEY)
         return est.theta + 1e-3 * est.d + jnp.sum(est.t_current)
 
-    for name in NEW:
-        grad = jax.jit(jax.grad(loss), static_argnums=1)(scene32.camera.a, name)
-        assert bool(jnp.all(jnp.isfinite(grad))) and float(jnp.abs(grad).max()) > 0
+    grad = jax.jit(jax.grad(loss), static_argnums=1)(scene32.camera.a, "vanishing_f")  # ⊃ the weighted path
+    assert bool(jnp.all(jnp.isfinite(grad))) and float(jnp.abs(grad).max()) > 0
 
 
 def _standstill_frames(scene, n_frames, sigma):
@@ -184,3 +185,20 @@ def _paper_trial():
     from jvs import paper
 
     return paper.trials_for(paper.SETS[2], 1, 0, control.Gains.default(), 0.0)
+
+
+def test_checkpoint_changes_no_value_or_gradient(scene32):
+    trial = jax.tree.map(lambda x: x[0], _paper_trial())
+    cfg = loop.LoopConfig(estimator="oracle", max_steps=12, stop_d_px=0.0, stop_theta_deg=0.0)
+
+    def loss(t_tilde, cfg):
+        tr = dataclasses.replace(trial, calibration=dataclasses.replace(trial.calibration, t_tilde=t_tilde))
+        return loop.run_trial(KinematicPlant(), scene32, tr, cfg).trans_err_mm
+
+    vg = jax.jit(jax.value_and_grad(loss), static_argnums=1)
+    t0 = trial.calibration.t_tilde + 0.01
+    v1, g1 = vg(t0, cfg)
+    v2, g2 = vg(t0, dataclasses.replace(cfg, checkpoint=True))
+    np.testing.assert_allclose(float(v1), float(v2), rtol=1e-6)
+    np.testing.assert_allclose(np.asarray(g1), np.asarray(g2), rtol=1e-4, atol=1e-6)
+    assert float(jnp.abs(g1).max()) > 0
