@@ -5,8 +5,9 @@
 thousands of tiny matrices. Here the same arithmetic is written for arrays whose *last* axis is
 the batch: a (3, 3) matrix of a batch is a ``(3, 3, B)`` array, so every matrix entry is a
 contiguous ``(B,)`` vector and each step of the algorithm is an elementwise operation (or a sum
-over a short leading axis) on long vectors, which XLA fuses and vectorises on CPUs and GPUs
-alike. The algorithms are those of the reference, step for step:
+over a short leading axis) on long vectors, which issue 17 expects XLA to fuse into few kernels
+(measured on the CPU it does not pay overall; see below). The algorithms are those of the
+reference, step for step:
 
 * vanishing points: total-least-squares lines (closed-form 2 × 2 principal axis) and the 3 × 3
   adjugate power iteration (:func:`jvs.epipolar.vanishing_points`);
@@ -17,11 +18,13 @@ alike. The algorithms are those of the reference, step for step:
   (:func:`jvs.fundamental.fundamental_matrix`, :func:`jvs.nullspace.smallest_right_singular_vector`);
 * θ and the axis from ``M = a_est⁻¹ H∞ a_est`` (eq 8), the epipoles with cheirality, d(T).
 
-Two changes of evaluation order that leave the result unchanged in exact arithmetic: the
-Householder update touches only the columns at and right of the pivot (the others lie below the
-diagonal, which R discards), and the squarings of the symmetric inverse-iteration matrices
-compute the upper triangle and mirror it. Results agree with the reference to rounding
-(``tests/test_soa.py``), not bitwise.
+One change of evaluation order that leaves the result unchanged in exact arithmetic: the
+squarings of the symmetric inverse-iteration matrices compute the upper triangle and mirror it.
+Sums over the short axes are written as adds of whole slices (:func:`_sum`), not ``reduce``
+ops, and the Householder QR runs through the reference under ``vmap`` over the last axis: both
+for XLA's CPU backend (measured, BENCHMARKS.md session 4, where this form is 2× *slower* than
+the reference overall on 2 CPU cores; the GPU is not measured). Results agree with the reference
+to rounding (``tests/test_soa.py``), not bitwise.
 
 Forward only: :func:`estimate_vanishing` is a ``jax.custom_batching.custom_vmap`` whose
 single-example meaning is the reference and whose ``vmap`` rule runs :func:`estimate_batch`;
@@ -36,15 +39,54 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+from jax import lax
 
 from jvs import camera as cam
-from jvs import epipolar
+from jvs import epipolar, nullspace
 from jvs.nullspace import INVERSE_SQUARINGS
 
 # --------------------------------------------------------------------------- helpers, batch last
 #
 # Vectors are (3, ...) and matrices (n, m, ...): the small axes lead, every other axis (the
 # batch, and inner point/edge axes) trails and broadcasts.
+
+
+def _sum(x, axis=0):
+    """Sum over a short axis (or a tuple of axes) as explicit adds of slices, left to right.
+
+    XLA's CPU backend runs a ``reduce`` over a major axis of a batch-last array at scalar speed
+    (8 squarings of 9 × 9 matrices: 1023 µs per example against 6.5 µs written as slab adds,
+    2-core CPU, batch 4096; BENCHMARKS.md session 4); adds of whole slices are elementwise and
+    fuse."""
+    if isinstance(axis, tuple):
+        for ax in sorted(axis, reverse=True):
+            x = _sum(x, ax)
+        return x
+    acc = lax.index_in_dim(x, 0, axis, keepdims=False)
+    for i in range(1, x.shape[axis]):
+        acc = acc + lax.index_in_dim(x, i, axis, keepdims=False)
+    return acc
+
+
+def _mean(x, axis):
+    return _sum(x, axis) / x.shape[axis]
+
+
+def _argmax0(x):
+    """First index of the maximum over axis 0 (``jnp.argmax(x, 0)`` without a reduce)."""
+    best, idx = x[0], jnp.zeros(x.shape[1:], jnp.int32)
+    for i in range(1, x.shape[0]):
+        better = x[i] > best
+        best = jnp.where(better, x[i], best)
+        idx = jnp.where(better, i, idx)
+    return idx
+
+
+def _all0(x):
+    acc = x[0]
+    for i in range(1, x.shape[0]):
+        acc = acc & x[i]
+    return acc
 
 
 def _sqrt_safe(x):
@@ -59,7 +101,7 @@ def _div_safe(num, den):
 
 def _norm0(x):
     """Euclidean norm over axis 0 (0 at 0), as :func:`jvs.lie.safe_norm`."""
-    return _sqrt_safe(jnp.sum(x * x, axis=0))
+    return _sqrt_safe(_sum(x * x, axis=0))
 
 
 def _normalize0(x):
@@ -79,13 +121,19 @@ def _cross(a, b):
 
 
 def _mm(a, b):
-    """(n, k, ...) @ (k, m, ...) → (n, m, ...)."""
-    return jnp.sum(a[:, :, None] * b[None, :, :], axis=1)
+    """(n, k, ...) @ (k, m, ...) → (n, m, ...), as k slab products added."""
+    acc = a[:, 0, None] * b[None, 0]
+    for k in range(1, a.shape[1]):
+        acc = acc + a[:, k, None] * b[None, k]
+    return acc
 
 
 def _mv(a, x):
     """(n, k, ...) @ (k, ...) → (n, ...)."""
-    return jnp.sum(a * x[None], axis=1)
+    acc = a[:, 0] * x[0][None]
+    for k in range(1, a.shape[1]):
+        acc = acc + a[:, k] * x[k][None]
+    return acc
 
 
 def _t(a):
@@ -93,7 +141,7 @@ def _t(a):
 
 
 def _det3(m):
-    return jnp.sum(m[0] * _cross(m[1], m[2]), axis=0)
+    return _sum(m[0] * _cross(m[1], m[2]), axis=0)
 
 
 def _inv3(m):
@@ -111,12 +159,12 @@ def _det1(h):
 
 def _pick(x, idx):
     """``x[idx]`` along axis 0 with a per-element index ``idx`` (shape ``x.shape[1:]`` or its
-    trailing part): a masked sum, elementwise."""
-    n = x.shape[0]
-    mask = jnp.arange(n).reshape((n,) + (1,) * idx.ndim) == idx[None]
-    while mask.ndim < x.ndim:
-        mask = mask[:, None]
-    return jnp.sum(jnp.where(mask, x, 0.0), axis=0)
+    trailing part): a chain of selects, elementwise."""
+    out = x[0]
+    pad = (1,) * (x.ndim - 1 - idx.ndim)
+    for i in range(1, x.shape[0]):
+        out = jnp.where((idx == i).reshape(pad + idx.shape), x[i], out)
+    return out
 
 
 def _eye(n, like):
@@ -130,7 +178,10 @@ def _homogeneous(pixels):
 
 def _apply(m, pts):
     """(3, 3, B) matrices applied to (N, 3, B) points: (N, 3, B), ``pts @ m.T`` per example."""
-    return jnp.sum(m[None] * pts[:, None, :], axis=2)
+    acc = m[None, :, 0] * pts[:, None, 0]
+    for k in range(1, 3):
+        acc = acc + m[None, :, k] * pts[:, None, k]
+    return acc
 
 
 def _sym_square(b):
@@ -140,7 +191,7 @@ def _sym_square(b):
     entries = {}
     for i in range(n):
         for j in range(i, n):
-            entries[i, j] = jnp.sum(b[i] * b[:, j], axis=0)
+            entries[i, j] = _sum(b[i] * b[:, j], axis=0)
     return jnp.stack([jnp.stack([entries[min(i, j), max(i, j)] for j in range(n)]) for i in range(n)])
 
 
@@ -155,29 +206,14 @@ def _trace(b):
 
 
 def _householder_r(d):
-    """R of a Householder QR of (N, k, B) matrices (:func:`jvs.nullspace.householder_r`): (k, k, B)
-    upper triangular. Each reflector updates only the columns at and right of its pivot."""
-    n, k = d.shape[:2]
-    if n < k:
-        d = jnp.concatenate([d, jnp.zeros((k - n,) + d.shape[1:], d.dtype)], axis=0)
-        n = k
-    a = d
-    rows = []  # finished rows of R, each (k - j, B) from column j on
-    for _ in range(min(k, n - 1)):  # reflector j works on the block from (j, j)
-        x = a[:, 0]  # (n - j, B): column j from row j down
-        norm_x = _norm0(x)
-        x_j = x[0]
-        sign = jnp.where(x_j >= 0, 1.0, -1.0).astype(d.dtype)
-        v = x.at[0].add(sign * norm_x)
-        v_sq = 2.0 * norm_x * (norm_x + jnp.abs(x_j))
-        beta = _div_safe(jnp.asarray(2.0, d.dtype), v_sq)
-        a = a - beta * v[:, None] * jnp.sum(v[:, None] * a, axis=0)[None, :]
-        rows.append(a[0])
-        a = a[1:, 1:]
-    if len(rows) < k:  # N = k: no reflector for the last column; its 1 × 1 block is R's last row
-        rows.append(a[0])
-    zero = jnp.zeros_like(d[0, 0])
-    return jnp.stack([jnp.concatenate([jnp.broadcast_to(zero, (i,) + zero.shape), rows[i]], axis=0) for i in range(k)])
+    """R of a Householder QR of (N, k, B) matrices: (k, k, B), by the reference
+    :func:`jvs.nullspace.householder_r` under ``vmap`` over the last axis.
+
+    Written batch-last (the whole matrix, a list of rows, or reductions over its rows), XLA's
+    CPU backend ran this QR 10–500× slower than the batch-first reference (20 µs per 24 × 9
+    design; 0.2–10 ms batch-last, batch 4096, BENCHMARKS.md session 4), so the reference's
+    layout is kept for this stage."""
+    return jax.vmap(nullspace.householder_r, in_axes=-1, out_axes=-1)(d)
 
 
 def _triangular_inverse(r):
@@ -185,7 +221,7 @@ def _triangular_inverse(r):
     (:func:`jvs.nullspace._triangular_inverse`)."""
     k = r.shape[0]
     eps = jnp.finfo(r.dtype).eps
-    norm = _sqrt_safe(jnp.sum(r * r, axis=(0, 1)))
+    norm = _sqrt_safe(_sum(r * r, axis=(0, 1)))
     tiny = eps * jnp.where(norm > 0, norm, 1.0)
     eye = _eye(k, r)[:, :, 0]
     out = [None] * k
@@ -200,7 +236,7 @@ def _triangular_inverse(r):
 
 
 def _canonical_sign(v):
-    big = _pick(v, jnp.argmax(jnp.abs(v), axis=0))
+    big = _pick(v, _argmax0(jnp.abs(v)))
     return jnp.where(big[None] < 0, -v, v)
 
 
@@ -211,15 +247,15 @@ def smallest_right_singular_vector(d, squarings: int = INVERSE_SQUARINGS):
     last: scale by ``1/‖D‖_F``, Householder R, ``X = R⁻¹``, ``B = X Xᵀ``, ``squarings``
     squarings, B's largest column, one more step through X.
     """
-    scale = _sqrt_safe(jnp.sum(d * d, axis=(0, 1)))
+    scale = _sqrt_safe(_sum(d * d, axis=(0, 1)))
     d = _div_safe(d, scale[None, None])
     x = _triangular_inverse(_householder_r(d))
-    x = _div_safe(x, _sqrt_safe(jnp.sum(x * x, axis=(0, 1)))[None, None])
+    x = _div_safe(x, _sqrt_safe(_sum(x * x, axis=(0, 1)))[None, None])
     b = _mm(x, _t(x))
     for _ in range(squarings):
         b = _div_safe(b, _trace(b)[None, None])
         b = _sym_square(b)
-    col = _pick(_t(b), jnp.argmax(jnp.sum(b * b, axis=0), axis=0))  # b[:, argmax]
+    col = _pick(_t(b), _argmax0(_sum(b * b, axis=0)))  # b[:, argmax]
     v = _unit0(_mv(b, col))
     v = _unit0(_mv(x, _mv(_t(x), v)))
     return _canonical_sign(v)
@@ -247,7 +283,7 @@ def smallest_eigvec_psd(g, squarings: int = 5):
     for _ in range(squarings):
         b = b / _trace(b)[None, None]
         b = _sym_square(b)
-    col = _pick(_t(b), jnp.argmax(jnp.sum(b * b, axis=0), axis=0))
+    col = _pick(_t(b), _argmax0(_sum(b * b, axis=0)))
     return _normalize0(_mv(b, col))
 
 
@@ -262,27 +298,27 @@ def vanishing_points(samples, lines_by_direction, conditioner, conditioner_inv):
       lines_by_direction: static (K, L) edge indices of each direction.
       conditioner: (3, 3, B) affine conditioning (``a_est⁻¹``); conditioner_inv its inverse.
     """
-    pts = jnp.sum(conditioner[None, None, :2, :2] * samples[:, :, None, :, :], axis=3) + conditioner[None, None, :2, 2]
-    c = jnp.mean(pts, axis=1)  # (E, 2, B)
+    pts = _sum(conditioner[None, None, :2, :2] * samples[:, :, None, :, :], axis=3) + conditioner[None, None, :2, 2]
+    c = _mean(pts, axis=1)  # (E, 2, B)
     d = pts - c[:, None]
-    sxx = jnp.mean(d[:, :, 0] ** 2, axis=1)
-    syy = jnp.mean(d[:, :, 1] ** 2, axis=1)
-    sxy = jnp.mean(d[:, :, 0] * d[:, :, 1], axis=1)
+    sxx = _mean(d[:, :, 0] ** 2, axis=1)
+    syy = _mean(d[:, :, 1] ** 2, axis=1)
+    sxy = _mean(d[:, :, 0] * d[:, :, 1], axis=1)
     half_diff = 0.5 * (sxx - syy)
     lam = 0.5 * (sxx + syy) - jnp.sqrt(half_diff**2 + sxy**2)
     n1 = jnp.stack([sxy, lam - sxx])
     n2 = jnp.stack([lam - syy, sxy])
-    normal = _normalize0(jnp.where(jnp.sum(n1 * n1, 0) >= jnp.sum(n2 * n2, 0), n1, n2))  # (2, E, B)
+    normal = _normalize0(jnp.where(_sum(n1 * n1, 0) >= _sum(n2 * n2, 0), n1, n2))  # (2, E, B)
     lines = jnp.stack([normal[0], normal[1], -(normal[0] * c[:, 0] + normal[1] * c[:, 1])])  # (3, E, B)
     idx = jnp.asarray(lines_by_direction)
     lk = _normalize0(lines[:, idx])  # (3, K, L, B)
-    g = jnp.sum(lk[:, None] * lk[None, :], axis=3)  # (3, 3, K, B)
+    g = _sum(lk[:, None] * lk[None, :], axis=3)  # (3, 3, K, B)
     adj = jnp.stack([_cross(g[1], g[2]), _cross(g[2], g[0]), _cross(g[0], g[1])])
-    x = _pick(adj, jnp.argmax(jnp.sum(adj * adj, axis=1), axis=0))
+    x = _pick(adj, _argmax0(_sum(adj * adj, axis=1)))
     for _ in range(2):
         x = _normalize0(_mv(adj, x))
     # v_cond @ inv(conditioner).T, per point: (K, 3, B)
-    v = jnp.sum(conditioner_inv[:, :, None] * x[None], axis=1)  # (3, K, B)
+    v = _sum(conditioner_inv[:, :, None] * x[None], axis=1)  # (3, K, B)
     return _t(_normalize0(v))
 
 
@@ -301,7 +337,7 @@ def h_infinity(v_current, v_target, conditioner, conditioner_inv):
         axis=1,
     )  # (K, 3, 3, B): J(q)
     design = (jq[:, :, :, None] * p[:, None, None, :]).reshape((-1, 9) + p.shape[2:])  # (3K, 9, B)
-    gram = jnp.sum(design[:, :, None] * design[:, None, :], axis=0)
+    gram = _sum(design[:, :, None] * design[:, None, :], axis=0)
     h_hat = smallest_eigvec_psd(gram).reshape((3, 3) + p.shape[2:])
     return _det1(_mm(_mm(conditioner_inv, h_hat), conditioner))
 
@@ -310,8 +346,8 @@ def _hartley(pixels):
     """Hartley similarity of (N, 2, B) pixels (equal weights): its scale s (B,), centroid (2, B)."""
     n = pixels.shape[0]
     w = jnp.asarray(1.0 / n, pixels.dtype)
-    centroid = jnp.sum(w * pixels, axis=0)
-    mean_dist = jnp.sum(w * _norm0(_t(pixels - centroid[None])), axis=0)
+    centroid = _sum(w * pixels, axis=0)
+    mean_dist = _sum(w * _norm0(_t(pixels - centroid[None])), axis=0)
     s = jnp.sqrt(jnp.asarray(2.0, pixels.dtype)) / jnp.maximum(mean_dist, 1e-12)
     return s, centroid
 
@@ -333,13 +369,13 @@ def fundamental_matrix(x_target, x_current):
     v = smallest_right_singular_vector(f_hat)  # rank 2: F̂ (I − v vᵀ)
     f_hat = f_hat - _mv(f_hat, v)[:, None] * v[None, :]
     f = _mm(_mm(_t(t1), f_hat), t2)
-    return _div_safe(f, _sqrt_safe(jnp.sum(f * f, axis=(0, 1)))[None, None])
+    return _div_safe(f, _sqrt_safe(_sum(f * f, axis=(0, 1)))[None, None])
 
 
 def _null_vector_by_cross(rows):
     """(3, B) unit vectors orthogonal to the rows of rank-≤2 (3, 3, B) matrices."""
     c = jnp.stack([_cross(rows[0], rows[1]), _cross(rows[1], rows[2]), _cross(rows[2], rows[0])])
-    return _normalize0(_pick(c, jnp.argmax(jnp.sum(c * c, axis=1), axis=0)))
+    return _normalize0(_pick(c, _argmax0(_sum(c * c, axis=1))))
 
 
 def rotation_from_m(m):
@@ -349,21 +385,21 @@ def rotation_from_m(m):
     sin_t = jnp.where(sin_sq > 1e-12, jnp.sqrt(jnp.where(sin_sq > 1e-12, sin_sq, 1.0)), 0.0)
     theta = jnp.arctan2(sin_t, cos_t)
     v = _null_vector_by_cross(m - _eye(3, m))
-    e = _pick(_eye(3, m), jnp.argmin(jnp.abs(v), axis=0))  # the basis vector least aligned with v
+    e = _pick(_eye(3, m), _argmax0(-jnp.abs(v)))  # the basis vector least aligned with v
     y = _cross(v, e)
-    sign = jnp.where(jnp.sum(v * _cross(y, _mv(m, y)), axis=0) < 0, -1.0, 1.0).astype(m.dtype)
+    sign = jnp.where(_sum(v * _cross(y, _mv(m, y)), axis=0) < 0, -1.0, 1.0).astype(m.dtype)
     return theta, sign[None] * v
 
 
 def _cheirality_sign(m1, m2, m, u):
     """+1 where ``u`` (3, B) puts most of the (N, 3, B) ray pairs in front of both cameras."""
     b = -_apply(m, m2)
-    aa, bb, ab = jnp.sum(m1 * m1, 1), jnp.sum(b * b, 1), jnp.sum(m1 * b, 1)
-    au, bu = jnp.sum(m1 * u[None], 1), jnp.sum(b * u[None], 1)
+    aa, bb, ab = _sum(m1 * m1, 1), _sum(b * b, 1), _sum(m1 * b, 1)
+    au, bu = _sum(m1 * u[None], 1), _sum(b * u[None], 1)
     det = aa * bb - ab * ab
     safe = jnp.where(jnp.abs(det) > 1e-20, det, 1.0)
     z1, z2 = (bb * au - ab * bu) / safe, (aa * bu - ab * au) / safe
-    return jnp.where(jnp.sum(jnp.sign(z1) + jnp.sign(z2), axis=0) >= 0, 1.0, -1.0).astype(m.dtype)
+    return jnp.where(_sum(jnp.sign(z1) + jnp.sign(z2), axis=0) >= 0, 1.0, -1.0).astype(m.dtype)
 
 
 def translation_directions(f, m, a_inv, rays_target, rays_current):
@@ -382,7 +418,7 @@ def disparity(h, x_current, x_target):
     w = p[:, 2:]
     safe_w = jnp.where(jnp.abs(w) > 1e-12, w, 1e-12)
     r = p[:, :2] / safe_w - x_target
-    return _sqrt_safe(jnp.sum(r * r, axis=(0, 1)))
+    return _sqrt_safe(_sum(r * r, axis=(0, 1)))
 
 
 # --------------------------------------------------------------------------- the estimator
@@ -416,7 +452,7 @@ def estimate_batch(ctx: epipolar.Context, current: cam.Measurement) -> epipolar.
     t1, t2 = translation_directions(f, m, a_inv, goal_rays, rays)
     d = disparity(h, corners, goal_corners)
 
-    finite = lambda x: jnp.all(jnp.isfinite(x).reshape(-1, x.shape[-1]), axis=0)  # noqa: E731
+    finite = lambda x: _all0(jnp.isfinite(x).reshape(-1, x.shape[-1]))  # noqa: E731
     ok = finite(h) & finite(theta[None]) & finite(axis) & finite(t1) & finite(t2) & finite(d[None]) & finite(f)
     clean = lambda x: jnp.where(ok, x, jnp.zeros_like(x))  # noqa: E731
     first = lambda x: jnp.moveaxis(x, -1, 0)  # noqa: E731
