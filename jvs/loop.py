@@ -213,11 +213,11 @@ class LoopState(NamedTuple):
       steps: () int32 control periods taken.
       lyap_rate_max, lyap_rate_min: () extremes of the Lyapunov function's rate so far.
       d_last: () the last d(T) while running.
-      last_corners: (N, 2) the last frame's tracked corners, the tracker's prediction for the
-        next frame (image mode); None for the ideal camera.
       memory: the temporal filter's :class:`jvs.filtering.Memory` (unused with ``filter_gain`` 1).
       twist: (6,) the last commanded twist (the filter's prediction input).
       held: () int32 consecutive steps the stop rule has held (``stop_hold``).
+      last_corners: (N, 2) the last frame's tracked corners, the tracker's prediction for the
+        next frame (image mode); None for the ideal camera.
     """
 
     plant: Any
@@ -227,10 +227,10 @@ class LoopState(NamedTuple):
     lyap_rate_max: jax.Array
     lyap_rate_min: jax.Array
     d_last: jax.Array
+    memory: filtering.Memory
+    twist: jax.Array
+    held: jax.Array
     last_corners: jax.Array | None = None
-    memory: filtering.Memory | None = None
-    twist: jax.Array | None = None
-    held: jax.Array | None = None
 
 
 @jax.tree_util.register_dataclass
@@ -380,7 +380,7 @@ def step(plant: Plant, scene: Scene, trial: Trial, cfg: LoopConfig, prep: Prepar
     if law.needs_estimate:  # a law that needs no pose estimate (IBVS) runs none
         with jax.named_scope("estimate"):
             est = estimator.estimate(ctx, meas, k_est)
-            if cfg.filter_gain < 1 and not estimator.reads_truth and memory is not None:
+            if cfg.filter_gain < 1 and not estimator.reads_truth:
                 predicted = filtering.predict(memory, state.twist, cfg.dt, ctx)
                 est, memory = filtering.fuse(predicted, est, cfg.filter_gain, ctx, meas)
         if cfg.debias_d:  # d(T) with its noise floor removed (in quadrature)
