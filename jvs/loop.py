@@ -20,7 +20,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jvs import camera as cam
-from jvs import control, epipolar, filtering, lie, stability
+from jvs import control, epipolar, filtering, lie, render, stability
 from jvs.outcomes import Outcome
 from jvs.plants.base import Plant
 from jvs.targets import Target
@@ -279,10 +279,12 @@ def observe(
 def detect(scene: Scene, cam_pose: lie.Pose) -> jax.Array | None:
     """The tracker's initialisation at a pose (image mode): the noise-free projected corners, as
     a detector would give them; None for the ideal camera. A sensor model: the controller
-    receives only what the tracker then measures."""
+    receives only what the tracker then measures. With a distorting lens the corners are where
+    the lens puts them (a pinhole projection would start the tracker up to ~15 px off at
+    |k1| = 0.5, beyond its capture range)."""
     if scene.imaging is None:
         return None
-    pixels, _ = cam.project(scene.camera, cam_pose.inverse().apply(scene.target.corners))
+    pixels, _ = render.project(scene.camera, cam_pose, scene.target.corners, scene.imaging.render.lens)
     return pixels
 
 
@@ -453,6 +455,9 @@ def initial_state(plant: Plant, scene: Scene, trial: Trial, prep: Prepared) -> L
     dtype = scene.target.corners.dtype
     state0 = plant.init(prep.goal_tool.compose(trial.start))
     fault0 = plant.fault(state0)
+    # a goal image whose features could not all be measured (tracking lost, out of view) ends
+    # the trial before it starts, instead of servoing on fallback corners
+    fault0 = jnp.where(prep.ctx.goal.valid, fault0, jnp.int32(Outcome.FEATURE_LOST))
     first_camera = plant.tool_pose(state0).compose(prep.mount)
     return LoopState(
         plant=state0,

@@ -202,3 +202,15 @@ def test_checkpoint_changes_no_value_or_gradient(scene32):
     np.testing.assert_allclose(float(v1), float(v2), rtol=1e-6)
     np.testing.assert_allclose(np.asarray(g1), np.asarray(g2), rtol=1e-4, atol=1e-6)
     assert float(jnp.abs(g1).max()) > 0
+
+
+def test_goal_image_out_of_view_ends_as_feature_lost():
+    from jvs.outcomes import Outcome
+
+    scene = loop.default_scene(distance=0.12)  # the target overflows the goal image
+    trial = jax.tree.map(lambda x: x[0], _paper_trial())
+    cfg = loop.LoopConfig(estimator="oracle", max_steps=5)
+    prep = loop.prepare(scene, trial, cfg)
+    assert not bool(prep.ctx.goal.valid)
+    state0 = loop.initial_state(KinematicPlant(), scene, trial, prep)  # ends before the first step
+    assert bool(state0.done) and int(state0.outcome) == Outcome.FEATURE_LOST
