@@ -9,18 +9,15 @@ paper's estimator, 8 samples per edge, 0.1 px noise, stop rule off; ``jax.vmap``
 ``jax.value_and_grad`` over the batch (one ``z`` and one start pose per rollout), as the
 worst-case search does. Rate = batch / (median time of one value-and-gradient call).
 
-``--modes``: ``none`` is the landed loop as it is; ``ckpt`` wraps the loop's per-period scan
-body in ``jax.checkpoint`` (the landed ``loop.run_trial`` has no hook, so this script swaps
-``jax.lax.scan`` during tracing for one that checkpoints the function named
-``run_trial.<locals>.body`` and nothing else): the reverse pass then stores only each period's
-carry and recomputes the period. Memory: XLA's buffer assignment of the compiled executable
+``--modes``: ``none`` is the loop as it is; ``ckpt`` sets ``LoopConfig.checkpoint`` (each
+period's step under ``jax.checkpoint``): the reverse pass then stores only each period's carry
+and recomputes the period. Memory: XLA's buffer assignment of the compiled executable
 (``memory_analysis()``: temporaries + arguments + outputs), which is its device peak; runs whose
 estimate exceeds the card are not run.
 
-``--search-starts``: :func:`jvs.worst_case.search` itself (optax Adam) on the kinematic plant,
-``--search-iterations`` iterations, ``--search-steps`` periods, timed end to end (its jitted step
-is compiled inside each call, so the wall time includes one compile), with and without the
-checkpoint.
+``--search-starts``: :func:`jvs.worst_case.search` itself (its default projected ascent) on the
+kinematic plant, ``--search-iterations`` iterations, ``--search-steps`` periods, timed end to end
+(the first call includes the compile of its step), with and without the checkpoint.
 
 MJX plant: the arm built like ``arm.make_mjx_arm`` with ``--mjx-integrator`` and ``--mjx-dt``
 (experiments/mjx_integrators.py ``make_arm``).
@@ -30,7 +27,7 @@ from __future__ import annotations
 
 import argparse
 import concurrent.futures as cf
-import contextlib
+import dataclasses
 import json
 import os
 import statistics
@@ -42,39 +39,17 @@ import jax.numpy as jnp
 import numpy as np
 
 from jvs import config as cfgmod
-from jvs import loop, paper, worst_case
+from jvs import paper, worst_case
 from jvs.plants.kinematic import KinematicPlant
-
-_SCAN = jax.lax.scan
-
-
-@contextlib.contextmanager
-def checkpointed_body(on: bool):
-    """While active, the loop's scan body is traced under ``jax.checkpoint`` (other scans untouched)."""
-    if not on:
-        yield
-        return
-
-    def scan(f, init, xs=None, length=None, **kw):
-        if getattr(f, "__qualname__", "") == "run_trial.<locals>.body":
-            f = jax.checkpoint(f)
-        return _SCAN(f, init, xs, length, **kw)
-
-    jax.lax.scan = scan
-    try:
-        yield
-    finally:
-        jax.lax.scan = _SCAN
 
 
 def setup(steps: int, estimator: str = "vanishing"):
-    cfg = cfgmod.from_dict(
-        dict(
-            estimator=dict(kind=estimator, samples_per_edge=8),
-            stop=dict(d_px=0.0, theta_deg=0.0, max_steps=steps, early_exit=False),
-        )
+    """(scene, loop config, gains) of the measured rollouts: the stop rule off, every step run."""
+    loop_cfg = dict(
+        estimator=estimator, samples_per_edge=8, stop_d_px=0.0, stop_theta_deg=0.0, max_steps=steps, early_exit=False
     )
-    return loop.default_scene(), cfgmod.build_loop_config(cfg), cfgmod.build_gains(cfg)
+    s = cfgmod.build(cfgmod.from_dict(dict(loop=loop_cfg)))
+    return s.scene, s.loop, s.gains
 
 
 def make_plant(kind, scene, integrator, dt):
@@ -88,7 +63,7 @@ def make_plant(kind, scene, integrator, dt):
 
 def grad_fn(plant, scene, lcfg):
     def value(z, trial):
-        return worst_case.objective(z, scene, plant, trial, lcfg)[0]
+        return worst_case.objective(z, plant, scene, trial, lcfg)[0]
 
     vg = jax.vmap(jax.value_and_grad(value))
     return lambda z, trials: vg(z, trials)
@@ -122,8 +97,8 @@ def bench_grads(jobs, repeats, workers, limit):
     for key, plant, scene, lcfg, gains, batch, mode in jobs:
         args = inputs(batch, gains)
         t0 = time.perf_counter()
-        with checkpointed_body(mode == "ckpt"):
-            low = jax.jit(grad_fn(plant, scene, lcfg)).lower(*args)
+        lcfg = dataclasses.replace(lcfg, checkpoint=mode == "ckpt")
+        low = jax.jit(grad_fn(plant, scene, lcfg)).lower(*args)
         lowered[key] = (low, args, time.perf_counter() - t0)
 
     def comp(item):
@@ -181,13 +156,15 @@ def bench_grads(jobs, repeats, workers, limit):
 
 
 def time_search(starts, iterations, steps, ckpt):
-    scene, lcfg, _ = setup(steps)
-    cfg = cfgmod.from_dict(dict(trial=dict(start_rotvec_deg=[5.0, -5.0, 3.0], start_trans_m=[0.02, -0.01, 0.03])))
-    base = cfgmod.build_trial(cfg, scene)
+    loop_cfg = dict(samples_per_edge=8, stop_d_px=0.0, stop_theta_deg=0.0, max_steps=steps, early_exit=False)
+    trial_cfg = dict(start_rotvec_deg=[5.0, -5.0, 3.0], start_trans_m=[0.02, -0.01, 0.03])
+    cfg = cfgmod.from_dict(dict(loop=loop_cfg, trial=trial_cfg))
+    s = cfgmod.build(cfg)
+    scene, lcfg, base = s.scene, s.loop, cfgmod.build_trial(cfg, s)
     t0 = time.perf_counter()
-    with checkpointed_body(ckpt):
-        res = worst_case.search(scene, KinematicPlant(), base, lcfg, n_starts=starts, iterations=iterations)
-        jax.block_until_ready(res)
+    settings = worst_case.SearchSettings(n_starts=starts, iterations=iterations)
+    res = worst_case.search(KinematicPlant(), scene, base, dataclasses.replace(lcfg, checkpoint=ckpt), settings)
+    jax.block_until_ready(res.value)
     wall = time.perf_counter() - t0
     return wall, float(jnp.max(res.value))
 
