@@ -158,7 +158,7 @@ def test_make_trial_refuses_bad_numbers(kwargs, fragment):
 
 @pytest.mark.parametrize(
     "kwargs, fragment",
-    [(dict(max_steps=10.5), "max_steps"), (dict(stop_d_px=math.nan), "stop_d_px"), (dict(law="pbvs"), "law")],
+    [(dict(max_steps=10.5), "max_steps"), (dict(stop_d_px=math.nan), "stop_d_px"), (dict(law="no_such_law"), "law")],
 )
 def test_loop_config_refuses_bad_values(kwargs, fragment):
     with pytest.raises(ValueError, match=fragment):
