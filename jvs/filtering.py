@@ -12,8 +12,10 @@ Assumptions (and what breaks them):
   a body twist ``(ω, v)`` of the current camera, ``R ← R exp(ω dt)``; the filter uses the
   *commanded* ω in the frame the controller believes is the camera and ``A ≈ a_est``:
   ``H∞ ← H∞ a_est exp(ω dt) a_est⁻¹``. Mount and intrinsics errors and the plant's lag make the
-  prediction wrong by ``O(|ω| dt · error)`` per step; the measurement update pulls that back, so
-  it costs lag, not a bias at the goal, where ω → 0.
+  prediction wrong by ``O(|ω| dt · error)`` per step. The measurement update pulls that back,
+  but the law's ω comes from the filtered estimate, so with a large intrinsics error the two
+  can settle at a biased fixed point: noise-free with the paper's set 1 (f_est = 100 px for
+  f = 500) the filtered θ̂ stalls near 0.56° while the tool passes the goal (docs/robustness.md).
 * **The direction in the target frame is constant.** ``ÃT`` changes by ``M Ã v dt``; without
   ``‖T‖`` (images give only its direction) the change of direction cannot be predicted, but the
   paper's law drives v along ``−RᵀT``, which changes ``T``'s length and not its direction. So
