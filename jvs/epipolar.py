@@ -191,6 +191,12 @@ def _sphere_conditioner(points: jax.Array) -> jax.Array:
     return jnp.diag(jnp.stack([1.0 / s, 1.0 / s, jnp.ones_like(s)]))
 
 
+def _transfer_rows(q: jax.Array, p: jax.Array) -> jax.Array:
+    """(K, 3, 9) DLT rows of ``q × (H p) = 0`` for (K, 3) pairs: ``(J(q) H p)_k = Σ_ij J(q)_ki p_j
+    H_ij``, i.e. the three rows ``kron(J(q), pᵀ)`` per correspondence (row-major ``vec H``)."""
+    return jax.vmap(lambda qi, pi: (lie.hat(qi)[:, :, None] * pi[None, None, :]).reshape(3, 9))(q, p)
+
+
 def h_infinity_from_vanishing_points(
     v_current: jax.Array, v_target: jax.Array, conditioner: jax.Array | None = None
 ) -> jax.Array:
@@ -216,8 +222,7 @@ def h_infinity_from_vanishing_points(
         c_cur = c_tgt = conditioner
     p = lie.normalize(v_current @ c_cur.T)
     q = lie.normalize(v_target @ c_tgt.T)
-    # (J(q) H p)_k = Σ_ij J(q)_ki p_j H_ij: three rows kron(J(q), pᵀ) per correspondence.
-    design = jax.vmap(lambda qi, pi: (lie.hat(qi)[:, :, None] * pi[None, None, :]).reshape(3, 9))(q, p).reshape(-1, 9)
+    design = _transfer_rows(q, p).reshape(-1, 9)
     h_vec = _smallest_eigvec(lie.gram(design))
     h_hat = h_vec.reshape(3, 3)
     h = lie.inv3(c_tgt) @ h_hat @ c_cur
@@ -447,6 +452,16 @@ def make_context(a_est: jax.Array, goal: cam.Measurement, lines_by_direction=())
     )
 
 
+def _conditioned(samples: jax.Array, conditioner: jax.Array) -> jax.Array:
+    """(E, S, 2) pixel samples mapped by an affine (3, 3) ``conditioner``."""
+    return samples @ conditioner[:2, :2].T + conditioner[:2, 2]
+
+
+def _conditioned_lines(samples: jax.Array, conditioner: jax.Array) -> jax.Array:
+    """(E, 3) total-least-squares lines of every edge, in conditioned coordinates."""
+    return jax.vmap(fit_line)(_conditioned(samples, conditioner))
+
+
 def vanishing_points(samples: jax.Array, lines_by_direction, conditioner: jax.Array) -> jax.Array:
     """Fit a line to each edge's samples and intersect each direction's lines.
 
@@ -459,8 +474,7 @@ def vanishing_points(samples: jax.Array, lines_by_direction, conditioner: jax.Ar
     Returns:
       (K, 3) unit homogeneous vanishing points in pixel coordinates.
     """
-    pts = samples @ conditioner[:2, :2].T + conditioner[:2, 2]
-    lines = jax.vmap(fit_line)(pts)  # (E, 3) in conditioned coordinates
+    lines = _conditioned_lines(samples, conditioner)  # (E, 3) in conditioned coordinates
     idx = jnp.asarray(lines_by_direction)
     v_cond = jax.vmap(vanishing_point)(lines[idx])  # (K, 3)
     return lie.normalize(v_cond @ lie.inv3(conditioner).T)
@@ -480,7 +494,7 @@ def _line_fits(samples: jax.Array, conditioner: jax.Array):
       spreads: (E,) mean squared distance of the samples along the line from c (the scatter's
         larger eigenvalue).
     """
-    pts = samples @ conditioner[:2, :2].T + conditioner[:2, 2]
+    pts = _conditioned(samples, conditioner)
     lines = jax.vmap(fit_line)(pts)
     centroids = jnp.mean(pts, axis=1)
     tangents = jnp.stack([-lines[:, 1], lines[:, 0]], axis=1)
@@ -572,8 +586,7 @@ def m_from_vanishing_and_epipolar(
       (3, 3) M, det 1.
     """
     w_vp = jax.lax.rsqrt(0.5 * (var_current + var_target))
-    rows = jax.vmap(lambda qi, pi: (lie.hat(qi)[:, :, None] * pi[None, None, :]).reshape(3, 9))(p_target, p_current)
-    design = (rows * w_vp[:, None, None]).reshape(-1, 9)
+    design = (_transfer_rows(p_target, p_current) * w_vp[:, None, None]).reshape(-1, 9)
     if rays_target is not None:
         n = lie.normalize(jnp.cross(rays_target, u_target))
         m2 = lie.normalize(rays_current)
@@ -601,10 +614,12 @@ def _finish(ctx: Context, current: cam.Measurement, h_inf, theta, axis, t1, t2, 
     )
 
 
-def _directions(ctx: Context, rays: jax.Array, f: jax.Array, h_inf: jax.Array):
+def _directions(ctx: Context, rays: jax.Array, f: jax.Array, h_inf: jax.Array, m: jax.Array | None = None):
     """θ, axis and both translation directions from F and H∞ (shared by the F-based estimators);
-    ``rays`` (N, 3) are the current corners' normalised rays. ``M = a_est⁻¹ H∞ a_est`` once."""
-    m = _det1(ctx.a_est_inv @ h_inf @ ctx.a_est)
+    ``rays`` (N, 3) are the current corners' normalised rays. ``M = a_est⁻¹ H∞ a_est`` (det 1)
+    once, or passed in by an estimator that solved for M directly."""
+    if m is None:
+        m = _det1(ctx.a_est_inv @ h_inf @ ctx.a_est)
     theta, axis = _rotation_from_m(m)
     t1, t2 = _translation_directions(f, m, ctx.a_est_inv, ctx.goal_rays, rays)
     return theta, axis, t1, t2
@@ -645,9 +660,10 @@ def estimate_vanishing_weighted(ctx: Context, current: cam.Measurement, key: jax
     (:func:`vanishing_points_weighted`, :func:`m_from_vanishing_and_epipolar` without F's rows);
     F and the epipoles as in :func:`estimate_vanishing`. ``key`` is unused."""
     rays = _rays(ctx, current)
-    h_inf = _det1(ctx.a_est @ m_from_vanishing_and_epipolar(*_weighted_vps(ctx, current)) @ ctx.a_est_inv)
+    m = m_from_vanishing_and_epipolar(*_weighted_vps(ctx, current))
+    h_inf = _det1(ctx.a_est @ m @ ctx.a_est_inv)
     f = fundamental_matrix(ctx.goal.corners, current.corners)
-    return _finish(ctx, current, h_inf, *_directions(ctx, rays, f, h_inf), f=f)
+    return _finish(ctx, current, h_inf, *_directions(ctx, rays, f, h_inf, m), f=f)
 
 
 def estimate_vanishing_f(ctx: Context, current: cam.Measurement, key: jax.Array) -> Estimate:
@@ -661,7 +677,7 @@ def estimate_vanishing_f(ctx: Context, current: cam.Measurement, key: jax.Array)
     u = lie.normalize(ctx.a_est_inv @ e_target)
     m = m_from_vanishing_and_epipolar(*vps, ctx.goal_rays, rays, u)
     h_inf = _det1(ctx.a_est @ m @ ctx.a_est_inv)
-    return _finish(ctx, current, h_inf, *_directions(ctx, rays, f, h_inf), f=f)
+    return _finish(ctx, current, h_inf, *_directions(ctx, rays, f, h_inf, m), f=f)
 
 
 def rotation_from_essential(f: jax.Array, a_est: jax.Array, x_target: jax.Array, x_current: jax.Array) -> jax.Array:
