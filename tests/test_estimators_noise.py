@@ -214,3 +214,15 @@ def test_goal_image_out_of_view_ends_as_feature_lost():
     assert not bool(prep.ctx.goal.valid)
     state0 = loop.initial_state(KinematicPlant(), scene, trial, prep)  # ends before the first step
     assert bool(state0.done) and int(state0.outcome) == Outcome.FEATURE_LOST
+
+
+def test_vanishing_f_exact_at_zero_translation_f64(scene64):
+    """docs/estimation.md: at T = 0 the epipole is arbitrary, yet the F rows stay consistent."""
+    rv, _ = _poses(np.random.default_rng(4), 6)
+    t = np.zeros((6, 3))
+    goal, cur, _ = _make_batch(scene64, rv, t, jnp.float64)
+    ctx = ep.make_context(jnp.asarray(A_EST_GENERIC), goal, scene64.target.lines_by_direction)
+    est = jax.jit(jax.vmap(lambda c: ep.estimate_vanishing_f(ctx, c, KEY)))(cur)
+    tr = _truth(np.asarray(scene64.camera.a), A_EST_GENERIC, rv, t + 1e-9)
+    assert np.abs(np.asarray(est.theta) - tr["theta"]).max() < 1e-9
+    assert (np.abs(np.asarray(est.h_inf) - tr["h"]).max(axis=(1, 2)) / np.abs(tr["h"]).max(axis=(1, 2))).max() < 1e-9
