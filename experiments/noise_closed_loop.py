@@ -13,7 +13,11 @@ kinematic plant, float32, early exit. A *variant* is an estimator, a filter gain
 * ``f_filter``: as ``f_hold`` with the temporal filter (gain 0.3);
 * ``floor``: ``vanishing_f``, d(T)'s floor d₀ measured on 16 synthetic goal frames, d debiased
   (``√(d² − d₀²)``), stop when that is below 1.5 d₀ for 3 steps;
-* ``floor_filter``: as ``floor`` with the temporal filter (gain 0.3).
+* ``floor_filter``: as ``floor`` with the temporal filter (gain 0.3);
+* ``look``: ``vanishing_f``, a goal image averaged over 64 frames at rest, the noise-aware rule
+  with measured floors (d and θ, factor 2, held 3 steps) starting look-and-move
+  (:mod:`jvs.dwell`: 32 frames at rest, then 30 steps of the law's translation, the first 4 with
+  its rotation), which stops on a look's mean; 1000 steps.
 
 Prints one row per (σ, variant, set): convergence rate, median steps, final tool errors (median
 / q95, all trials) and the share of trials that stopped converged within 0.3° and 3 mm.
@@ -22,6 +26,7 @@ Prints one row per (σ, variant, set): convergence rate, median steps, final too
 from __future__ import annotations
 
 import argparse
+import sys
 import time
 
 import jax
@@ -48,6 +53,19 @@ VARIANTS = {
         debias_d=True,
         stop_hold=3,
         filter_gain=0.3,
+    ),
+    "look": dict(
+        estimator="vanishing_f",
+        stop_d_px=1.0,
+        stop_theta_deg=0.02,
+        stop_noise_factor=2.0,
+        floor_samples=16,
+        stop_hold=3,
+        goal_frames=64,
+        dwell_frames=32,
+        dwell_move_steps=30,
+        dwell_rotation_steps=4,
+        max_steps=1000,
     ),
 }
 
@@ -80,6 +98,8 @@ def main(argv=None) -> None:
     for sigma in args.sigmas:
         for name in args.variants:
             cfg = loop.LoopConfig(**{**BASE, "max_steps": args.max_steps, **VARIANTS[name], **extra})
+            if "max_steps" in VARIANTS[name] and "max_steps" not in extra:
+                print(f"  ({name}: {cfg.max_steps} steps)", file=sys.stderr)
             for i, ts in enumerate(paper.SETS):
                 if i + 1 not in args.sets:
                     continue
@@ -95,7 +115,7 @@ def main(argv=None) -> None:
                     f"{within:.3f} |",
                     flush=True,
                 )
-                print(f"  ({time.perf_counter() - t0:.0f} s)", flush=True, file=__import__("sys").stderr)
+                print(f"  ({time.perf_counter() - t0:.0f} s)", flush=True, file=sys.stderr)
 
 
 if __name__ == "__main__":

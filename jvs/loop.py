@@ -20,7 +20,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jvs import camera as cam
-from jvs import control, epipolar, filtering, lie, render, stability
+from jvs import control, dwell, epipolar, filtering, lie, render, stability
 from jvs.outcomes import Outcome
 from jvs.plants.base import Plant
 from jvs.targets import Target
@@ -88,7 +88,9 @@ class LoopConfig:
       stop_noise_factor: k of the noise-aware stop rule: the d(T) threshold is
         ``max(stop_d_px, k · 2√N · σ̂)``, with σ̂ the pixel noise estimated from the goal image's
         line fits (:func:`jvs.epipolar.edge_noise_px`) and ``2√N σ̂`` d(T)'s noise floor for N
-        corners noisy in both images. 0 (default) is the paper's fixed threshold.
+        corners noisy in both images. 0 (default) is the paper's fixed threshold. With
+        ``floor_samples`` > 0, d₀ is measured, and the θ threshold is also
+        ``max(stop_theta_deg, k · θ₀)`` with θ₀ the measured RMS θ̂ at the goal.
       stop_feature_px: the feature-error rule of image-based laws (``control.LAWS[law].stop`` is
         :func:`jvs.control.stop_feature`): stop when ‖s − s*‖ (stacked corners, px) drops below
         this. The law declares which rule it uses (``stop_d_px``/``stop_theta_deg`` or this).
@@ -108,6 +110,20 @@ class LoopConfig:
       filter_gain: g of the temporal filter (:mod:`jvs.filtering`): each step's estimate is fused
         with the last one carried forward by the commanded twist, weight g on the new one; 1
         (default) is no filter. Not applied to estimators that read the truth.
+      goal_frames: the goal image is the mean of this many frames taken at rest at the goal
+        (independent noise each; 1, default: one frame, the paper's). Its noise is a bias that no
+        controller removes: the loop servos to where the current image matches it.
+      dwell_frames: K > 0 ends the servo with look-and-move (:mod:`jvs.dwell`): once the stop
+        rule holds on single frames, the loop alternates K frames at rest, whose mean is
+        estimated once, with ``dwell_move_steps`` steps of the law's twist for that estimate;
+        the trial converges when the rule holds on a mean, with the thresholds of K-frame means
+        (``stop_noise_factor`` times their floor, measured with ``floor_samples``). 0
+        (default): the paper's loop, which stops on the first frame the rule holds for.
+      dwell_move_steps: m, steps of each move (``k_v m dt`` of the way per pixel of d(T)).
+      dwell_rotation_steps: the first this many steps of each move also carry the law's rotation
+        (``k_ω · this · dt`` of θ̂ per move); 0 (default): all m. d(T) is a weak measure of the
+        translation along the optical axis (a few px per mm), so a move needs more steps for the
+        translation than for the rotation.
       checkpoint: rematerialise each step in the reverse pass (``jax.checkpoint`` on the scan
         body): reverse-mode memory per trial-step falls from ≈ 31 kB to the carry's ≈ 50 B for
         about 1.8× the time per gradient (BENCHMARKS.md, session 3); no effect on values.
@@ -132,6 +148,10 @@ class LoopConfig:
     debias_d: bool = False
     stop_hold: int = 1
     filter_gain: float = 1.0
+    goal_frames: int = 1
+    dwell_frames: int = 0
+    dwell_move_steps: int = 6
+    dwell_rotation_steps: int = 0
     checkpoint: bool = False
     early_exit: bool = False
 
@@ -155,6 +175,23 @@ class LoopConfig:
             ("floor_samples", isinstance(self.floor_samples, int) and self.floor_samples >= 0, "an integer ≥ 0"),
             ("stop_hold", isinstance(self.stop_hold, int) and self.stop_hold >= 1, "an integer ≥ 1"),
             ("filter_gain", 0 < self.filter_gain <= 1, "in (0, 1]"),
+            ("goal_frames", isinstance(self.goal_frames, int) and self.goal_frames >= 1, "an integer ≥ 1"),
+            ("dwell_frames", isinstance(self.dwell_frames, int) and self.dwell_frames >= 0, "an integer ≥ 0"),
+            (
+                "dwell_move_steps",
+                isinstance(self.dwell_move_steps, int) and self.dwell_move_steps >= 1,
+                "an integer ≥ 1",
+            ),
+            (
+                "dwell_rotation_steps",
+                isinstance(self.dwell_rotation_steps, int) and 0 <= self.dwell_rotation_steps <= self.dwell_move_steps,
+                "an integer in [0, dwell_move_steps]",
+            ),
+            (
+                "filter_gain",
+                self.dwell_frames == 0 or self.filter_gain == 1,
+                "1 (no filter) with dwell_frames > 0 (look-and-move averages at rest instead)",
+            ),
         )
         for name, ok, rule in checks:
             if not ok:
@@ -216,6 +253,7 @@ class LoopState(NamedTuple):
       memory: the temporal filter's :class:`jvs.filtering.Memory` (unused with ``filter_gain`` 1).
       twist: (6,) the last commanded twist (the filter's prediction input).
       held: () int32 consecutive steps the stop rule has held (``stop_hold``).
+      look: the look-and-move endgame's :class:`jvs.dwell.Look` (unused with ``dwell_frames`` 0).
       last_corners: (N, 2) the last frame's tracked corners, the tracker's prediction for the
         next frame (image mode); None for the ideal camera.
     """
@@ -230,6 +268,7 @@ class LoopState(NamedTuple):
     memory: filtering.Memory
     twist: jax.Array
     held: jax.Array
+    look: dwell.Look
     last_corners: jax.Array | None = None
 
 
@@ -247,6 +286,8 @@ class Prepared:
       stop_theta: () the θ threshold of the stop rule (rad).
       stop_d: () the d(T) threshold of the stop rule (px), noise-aware with ``stop_noise_factor``.
       d_floor: () d(T)'s noise floor d₀ (px; see ``LoopConfig.floor_samples``).
+      stop_theta_look, stop_d_look, d_floor_look: the same for the mean of a look
+        (``LoopConfig.dwell_frames`` frames at rest).
     """
 
     mount: lie.Pose
@@ -257,6 +298,9 @@ class Prepared:
     stop_theta: jax.Array
     stop_d: jax.Array
     d_floor: jax.Array
+    stop_theta_look: jax.Array
+    stop_d_look: jax.Array
+    d_floor_look: jax.Array
 
 
 def observe(
@@ -293,49 +337,69 @@ def prepare(scene: Scene, trial: Trial, cfg: LoopConfig) -> Prepared:
     dtype = scene.target.corners.dtype
     samples = scene.target.edge_samples(cfg.samples_per_edge)
     key_goal, key_run = jax.random.split(trial.key)
-    goal_meas = observe(
-        scene,
-        scene.goal_camera,
-        samples,
-        key_goal,
-        trial.noise_px,
-        detect(scene, scene.goal_camera),
-        cfg.samples_per_edge,
-    )
+    goal_corners = detect(scene, scene.goal_camera)
+
+    def goal_frame(key):
+        return observe(scene, scene.goal_camera, samples, key, trial.noise_px, goal_corners, cfg.samples_per_edge)
+
+    if cfg.goal_frames == 1:
+        goal_meas = goal_frame(key_goal)
+    else:  # the mean of frames at rest (goal_frames)
+        frames = jax.vmap(goal_frame)(jax.random.split(key_goal, cfg.goal_frames))
+        goal_meas = cam.Measurement(
+            jnp.mean(frames.corners, axis=0), jnp.mean(frames.edge_samples, axis=0), jnp.all(frames.valid)
+        )
     ctx = epipolar.make_context(trial.calibration.a_est, goal_meas, scene.target.lines_by_direction)
-    d_floor = noise_floor(scene, trial, cfg, ctx)
-    stop_d = jnp.asarray(cfg.stop_d_px, dtype)
-    if cfg.stop_noise_factor > 0:
-        stop_d = jnp.maximum(stop_d, cfg.stop_noise_factor * d_floor)
+    stop_theta = jnp.deg2rad(jnp.asarray(cfg.stop_theta_deg, dtype))
+
+    def thresholds(frames: int):
+        d_floor, theta_floor = noise_floor(scene, trial, cfg, ctx, frames)
+        stop_d, stop_th = jnp.asarray(cfg.stop_d_px, dtype), stop_theta
+        if cfg.stop_noise_factor > 0:
+            stop_d = jnp.maximum(stop_d, cfg.stop_noise_factor * d_floor)
+            if cfg.floor_samples > 0:  # θ̂'s threshold from its measured floor too
+                stop_th = jnp.maximum(stop_th, cfg.stop_noise_factor * theta_floor)
+        return stop_th, stop_d, d_floor
+
+    stop_theta, stop_d, d_floor = thresholds(1)
+    look = thresholds(cfg.dwell_frames) if cfg.dwell_frames > 0 else (stop_theta, stop_d, d_floor)
     return Prepared(
         mount=cam.mount_pose(trial.calibration),
         goal_tool=goal_tool_pose(scene, trial.calibration),
         samples=samples,
         ctx=ctx,
         key_run=key_run,
-        stop_theta=jnp.deg2rad(jnp.asarray(cfg.stop_theta_deg, dtype)),
+        stop_theta=stop_theta,
         stop_d=stop_d,
         d_floor=d_floor,
+        stop_theta_look=look[0],
+        stop_d_look=look[1],
+        d_floor_look=look[2],
     )
 
 
-def noise_floor(scene: Scene, trial: Trial, cfg: LoopConfig, ctx: epipolar.Context) -> jax.Array:
-    """d(T)'s noise floor d₀ at the goal (px), from the goal image and σ̂ only (no truth).
+def noise_floor(
+    scene: Scene, trial: Trial, cfg: LoopConfig, ctx: epipolar.Context, frames: int = 1
+) -> tuple[jax.Array, jax.Array]:
+    """The noise floors d₀ (px) of d(T) and θ₀ (rad) of θ̂ at the goal, from the goal image and σ̂
+    only (no truth), for a current image that is the mean of ``frames`` frames.
 
-    ``2√N σ̂`` (2N coordinates, noisy in both images) with ``cfg.floor_samples`` 0; otherwise the
-    RMS d(T) of the trial's estimator on K synthetic goal frames: the goal measurement plus white
-    noise of √2·σ̂ (a pair of independent frames differs by √2 σ), scaled by the filter's
+    The current and goal images differ by noise of ``σ_pair = σ̂ √(1/frames + 1/goal_frames)``,
+    with σ̂ the per-frame noise (the goal image's line-fit noise times √goal_frames). With
+    ``cfg.floor_samples`` 0, ``d₀ = √(2N) σ_pair`` (2N coordinates; ``2√N σ̂`` for two single
+    frames) and θ₀ = 0 (unknown); otherwise the RMS d(T) and θ̂ of the trial's estimator on K
+    synthetic goal frames, the goal measurement plus white noise of ``σ_pair``, times the filter's
     ``√(g/(2 − g))``.
     """
     estimator = epipolar.ESTIMATORS[cfg.estimator]
     n_corners = scene.target.corners.shape[0]
-    pixel_floor = 2.0 * float(np.sqrt(n_corners)) * ctx.noise_px
+    sigma = ctx.noise_px * float(np.sqrt(cfg.goal_frames * (1.0 / frames + 1.0 / cfg.goal_frames)))
+    pixel_floor = float(np.sqrt(2.0 * n_corners)) * sigma
     if cfg.floor_samples == 0 or estimator.reads_truth or not control.LAWS[cfg.law].needs_estimate:
-        return pixel_floor
+        return pixel_floor, jnp.zeros_like(pixel_floor)
     goal = ctx.goal
-    sigma = float(np.sqrt(2.0)) * ctx.noise_px
 
-    def d_of(key):
+    def floor_of(key):
         k1, k2, k3 = jax.random.split(key, 3)
         frame = cam.Measurement(
             goal.corners + sigma * jax.random.normal(k1, goal.corners.shape, goal.corners.dtype),
@@ -343,14 +407,13 @@ def noise_floor(scene: Scene, trial: Trial, cfg: LoopConfig, ctx: epipolar.Conte
             goal.valid,
         )
         est = estimator.estimate(ctx, frame, k3)
-        return jnp.where(est.ok, est.d, 0.0)
+        return jnp.where(est.ok, est.d, 0.0), jnp.where(est.ok, est.theta, 0.0)
 
+    # the same synthetic noise draws for every `frames` (only their scale differs)
     keys = jax.random.split(jax.random.fold_in(trial.key, 0x0F100), cfg.floor_samples)
-    d = jax.vmap(d_of)(keys)
-    floor = jnp.sqrt(jnp.mean(d * d))
-    if cfg.filter_gain < 1:
-        floor = floor * float(np.sqrt(cfg.filter_gain / (2.0 - cfg.filter_gain)))
-    return floor
+    d, theta = jax.vmap(floor_of)(keys)
+    scale = float(np.sqrt(cfg.filter_gain / (2.0 - cfg.filter_gain))) if cfg.filter_gain < 1 else 1.0
+    return scale * jnp.sqrt(jnp.mean(d * d)), scale * jnp.sqrt(jnp.mean(theta * theta))
 
 
 def _lyapunov(scene: Scene, prep: Prepared, tool: lie.Pose, gamma: float) -> jax.Array:
@@ -378,34 +441,64 @@ def step(plant: Plant, scene: Scene, trial: Trial, cfg: LoopConfig, prep: Prepar
         ctx = dataclasses.replace(
             ctx, truth=epipolar.Truth(scene.goal_camera.inverse().compose(cam_pose), scene.camera.a, noise)
         )
+    # look-and-move (dwell_frames > 0): at rest, frames are summed and their mean estimated once
+    endgame = cfg.dwell_frames > 0
+    look = dwell.add(state.look, meas) if endgame else state.look
+    evaluating = endgame & (state.look.phase == cfg.dwell_frames - 1)
+    looking = endgame & (state.look.phase != dwell.SERVO)
+    if endgame:
+        meas_used = jax.tree.map(lambda m, c: jnp.where(evaluating, m, c), dwell.mean(look, cfg.dwell_frames), meas)
+    else:
+        meas_used = meas
     memory = state.memory
     if law.needs_estimate:  # a law that needs no pose estimate (IBVS) runs none
         with jax.named_scope("estimate"):
-            est = estimator.estimate(ctx, meas, k_est)
+            est = estimator.estimate(ctx, meas_used, k_est)
             if cfg.filter_gain < 1 and not estimator.reads_truth:
                 predicted = filtering.predict(memory, state.twist, cfg.dt, ctx)
                 est, memory = filtering.fuse(predicted, est, cfg.filter_gain, ctx, meas)
         if cfg.debias_d:  # d(T) with its noise floor removed (in quadrature)
-            excess = est.d**2 - prep.d_floor**2
+            excess = est.d**2 - jnp.where(evaluating, prep.d_floor_look, prep.d_floor) ** 2
             pos = excess > 0
             est = dataclasses.replace(est, d=jnp.where(pos, jnp.sqrt(jnp.where(pos, excess, 1.0)), 0.0))
     else:
         est = control.no_estimate(prep.samples.dtype)
     with jax.named_scope("control"):
-        twist = law.command(trial.gains, ctx, meas, est)
+        twist = law.command(trial.gains, ctx, meas_used, est)
     twist_ok = jnp.all(jnp.isfinite(twist))
     twist = jnp.where(twist_ok, twist, jnp.zeros_like(twist))
 
+    dtype = prep.samples.dtype
     thresholds = control.StopThresholds(
-        prep.stop_d, prep.stop_theta, jnp.asarray(cfg.stop_feature_px, prep.samples.dtype)
+        jnp.where(evaluating, prep.stop_d_look, prep.stop_d),
+        jnp.where(evaluating, prep.stop_theta_look, prep.stop_theta),
+        jnp.asarray(cfg.stop_feature_px, dtype),
     )
-    converged, residual = law.stop(trial.gains, ctx, meas, est, thresholds)  # the law's own rule
-    held = jnp.where(converged, state.held + 1, 0).astype(jnp.int32)
+    rule, residual = law.stop(trial.gains, ctx, meas_used, est, thresholds)  # the law's own rule
+    held = jnp.where(rule & ~looking, state.held + 1, 0).astype(jnp.int32)
     converged = held >= cfg.stop_hold
+    if endgame:  # the per-frame rule starts the endgame; only a look's mean may stop the trial
+        look = dataclasses.replace(
+            look,
+            phase=dwell.next_phase(state.look.phase, converged, cfg.dwell_frames, cfg.dwell_move_steps),
+            twist=jnp.where(evaluating, twist, state.look.twist),
+        )
+        converged = evaluating & rule
+        # at rest while looking; the held twist while moving, its rotation for the first steps
+        move_step = state.look.phase - (cfg.dwell_frames - 1)  # 0 on the look's last frame
+        rotating = move_step < (cfg.dwell_rotation_steps or cfg.dwell_move_steps)
+        held_twist = jnp.where(evaluating, twist, state.look.twist)
+        held_twist = jnp.concatenate([jnp.where(rotating, held_twist[:3], 0.0), held_twist[3:]])
+        twist = jnp.where(looking & (move_step < 0), 0.0, jnp.where(looking, held_twist, twist))
+        estimated = ~looking | evaluating  # a look's other frames are not estimated for use
+        est_ok = est.ok | ~estimated
+        twist_ok = twist_ok | ~estimated
+    else:
+        est_ok = est.ok
     code = jnp.where(
         ~meas.valid,
         Outcome.FEATURE_LOST,
-        jnp.where(~est.ok | ~twist_ok, Outcome.DEGENERATE, jnp.where(converged, Outcome.CONVERGED, -1)),
+        jnp.where(~est_ok | ~twist_ok, Outcome.DEGENERATE, jnp.where(converged, Outcome.CONVERGED, -1)),
     )
     done = state.done
     stops_now = ~done & (code >= 0)
@@ -434,6 +527,7 @@ def step(plant: Plant, scene: Scene, trial: Trial, cfg: LoopConfig, prep: Prepar
         memory=jax.tree.map(lambda n, o: jnp.where(done, o, n), memory, state.memory),
         twist=jnp.where(done, state.twist, twist),
         held=held,
+        look=jax.tree.map(lambda n, o: jnp.where(done, o, n), look, state.look),
     )
     out = None
     if cfg.keep_trajectory:
@@ -446,6 +540,7 @@ def step(plant: Plant, scene: Scene, trial: Trial, cfg: LoopConfig, prep: Prepar
             twist=twist,
             lyapunov=lyap_now,
             active=~done,
+            look_phase=state.look.phase,
         )
     return new_state, out
 
@@ -471,6 +566,7 @@ def initial_state(plant: Plant, scene: Scene, trial: Trial, prep: Prepared) -> L
         memory=filtering.Memory.empty(dtype),
         twist=jnp.zeros(6, dtype),
         held=jnp.int32(0),
+        look=dwell.Look.empty(scene.target.corners.shape[0], prep.samples.shape[:2], dtype),
     )
 
 

@@ -81,3 +81,18 @@ def run_batch_jit():
     from jvs import loop
 
     return jax.jit(loop.run_batch)
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _free_compiled_functions_after_each_module():
+    """Drop JAX's compiled executables once a test module is done.
+
+    Module-scoped fixtures share compiled functions within a module; across the ~40 modules the
+    executables would otherwise pile up in one process, and the full suite once aborted inside an
+    XLA CPU compile near its end (CI, 2026-12-14) while every module passed on its own.
+    """
+    yield
+    import gc
+
+    jax.clear_caches()
+    gc.collect()

@@ -1,0 +1,92 @@
+"""Look-and-move near the goal: average the pixels of frames taken at rest (issue 12).
+
+One frame cannot resolve the goal better than d(T)'s noise floor (≈ 6–7 mm of tool translation
+at σ = 0.5 px with the default target, docs/robustness.md), and a filter that carries the
+estimate forward by the commanded twist is biased under a large intrinsics error (it must predict
+with ``a_est`` in place of the unknown A, :mod:`jvs.filtering`). At rest no prediction is needed:
+the camera sees the same scene frame after frame, so the *mean* of K frames' corners and edge
+samples is one measurement with noise σ/√K, exactly, and the estimator run on it has d(T)'s floor
+at σ/√K.
+
+So once the per-frame stop rule holds (the tool is within one frame's resolution of the goal), the
+loop switches to a cycle of ``K + m − 1`` steps:
+
+* **look**: K frames with a zero twist, their pixels summed (:func:`add`);
+* on the K-th frame the estimator runs on the mean (:func:`mean`): if the stop rule holds with the
+  thresholds of an average of K frames, the trial has converged; otherwise the paper's law
+  (eq 10) is evaluated once on that estimate and
+* **move**: its twist is held for m steps (a step of ``k m dt`` of the way: ``k_ω m dt`` of θ̂,
+  which Theorem 1's margin must tolerate as a gain), then the next look begins.
+
+Assumes what the ideal camera model has: noise independent from frame to frame (a real tracker's
+frame-to-frame correlated error averages less) and a plant that is at rest when commanded zero
+(the kinematic plant; an arm's lag shows as the first frames of a look still moving).
+
+Nothing here reads the true pose. Single example; batch with ``jax.vmap``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+
+from jvs import camera as cam
+
+SERVO = -1
+"""``Look.phase`` before the endgame: every frame is estimated and commanded, as in the paper."""
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class Look:
+    """The look-and-move state of one trial.
+
+    Attributes:
+      phase: () int32, :data:`SERVO` before the endgame, else the step within the cycle:
+        ``[0, K)`` look (``K − 1`` the estimate and the move's first step), ``[K, K + m − 1)``
+        move.
+      corners_sum: (N, 2) the sum of this look's corners so far (px).
+      edges_sum: (E, S, 2) the sum of this look's edge samples so far (px).
+      valid: () bool, every frame of this look was valid.
+      twist: (6,) the twist held while moving (the law's, from the mean of the last look).
+    """
+
+    phase: jax.Array
+    corners_sum: jax.Array
+    edges_sum: jax.Array
+    valid: jax.Array
+    twist: jax.Array
+
+    @staticmethod
+    def empty(n_corners: int, edge_shape: tuple[int, int], dtype) -> Look:
+        return Look(
+            phase=jnp.int32(SERVO),
+            corners_sum=jnp.zeros((n_corners, 2), dtype),
+            edges_sum=jnp.zeros(tuple(edge_shape) + (2,), dtype),
+            valid=jnp.array(True),
+            twist=jnp.zeros(6, dtype),
+        )
+
+
+def add(look: Look, meas: cam.Measurement) -> Look:
+    """``look`` with one more frame in its sums (the sums restart at phase 0)."""
+    first = look.phase <= 0
+    return dataclasses.replace(
+        look,
+        corners_sum=jnp.where(first, 0.0, look.corners_sum) + meas.corners,
+        edges_sum=jnp.where(first, 0.0, look.edges_sum) + meas.edge_samples,
+        valid=jnp.where(first, True, look.valid) & meas.valid,
+    )
+
+
+def mean(look: Look, frames: int) -> cam.Measurement:
+    """The mean of a complete look of ``frames`` frames as one measurement."""
+    return cam.Measurement(look.corners_sum / frames, look.edges_sum / frames, look.valid)
+
+
+def next_phase(phase: jax.Array, enter: jax.Array, frames: int, move_steps: int) -> jax.Array:
+    """The phase of the next step: :data:`SERVO` until ``enter``, then the look-and-move cycle."""
+    cycle = frames + move_steps - 1
+    return jnp.where(phase == SERVO, jnp.where(enter, 0, SERVO), (phase + 1) % cycle).astype(jnp.int32)

@@ -1,0 +1,134 @@
+"""Look-and-move near the goal (`jvs.dwell`, `LoopConfig.dwell_frames`) and averaged goal images
+(`LoopConfig.goal_frames`): the camera is at rest while a look's frames are summed, the move holds
+the law's twist of the look's mean, only a mean may stop the trial, and the averaging is exact."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jvs import camera as cam
+from jvs import control, dwell, loop, paper
+from jvs.outcomes import Outcome
+
+K, M, M_ROT = 6, 5, 2  # frames per look, steps per move, of which rotating
+CFG = loop.LoopConfig(
+    estimator="vanishing",
+    max_steps=220,
+    stop_d_px=1.0,
+    stop_noise_factor=2.0,
+    floor_samples=8,
+    stop_theta_deg=0.02,
+    dwell_frames=K,
+    dwell_move_steps=M,
+    dwell_rotation_steps=M_ROT,
+    goal_frames=4,
+    keep_trajectory=True,
+)
+
+
+def test_look_sums_restart_at_each_look_and_average_exactly():
+    rng = np.random.default_rng(0)
+    frames = [
+        cam.Measurement(jnp.asarray(rng.normal(size=(3, 2))), jnp.asarray(rng.normal(size=(2, 4, 2))), jnp.array(True))
+        for _ in range(2 * K)
+    ]
+    look = dwell.Look.empty(3, (2, 4), jnp.float64)
+    phases = []
+    for i, f in enumerate(frames):
+        look = dwell.add(look, f)
+        if i == K:  # the end of the first look: frames 1 … K (frame 0 was a servo frame)
+            assert int(look.phase) == K - 1
+            np.testing.assert_allclose(dwell.mean(look, K).corners, np.mean([g.corners for g in frames[1 : K + 1]], 0))
+            np.testing.assert_allclose(
+                dwell.mean(look, K).edge_samples, np.mean([g.edge_samples for g in frames[1 : K + 1]], 0)
+            )
+        phases.append(int(look.phase))
+        enter = i == 0
+        look = dataclasses.replace(look, phase=dwell.next_phase(look.phase, jnp.array(enter), K, M))
+    # SERVO, then the cycle 0 … K + M − 2, again from 0
+    assert phases[:2] == [dwell.SERVO, 0] and phases[2 : K + M] == list(range(1, K + M - 1))
+    assert phases[K + M] == 0
+    # the sums restarted at phase 0: a later look's mean is the mean of its own frames
+    look = dwell.Look.empty(3, (2, 4), jnp.float64)
+    look = dataclasses.replace(look, phase=jnp.int32(3), corners_sum=jnp.full((3, 2), 100.0))
+    look = dwell.add(dataclasses.replace(look, phase=jnp.int32(0)), frames[0])
+    np.testing.assert_allclose(look.corners_sum, frames[0].corners)
+
+
+@pytest.fixture(scope="module")
+def noisy_run(scene64, plant):
+    trials = paper.trials_for(paper.SETS[2], 2, 7, control.Gains.default(jnp.float64), 0.3, dtype=jnp.float64)
+    return jax.jit(loop.run_batch, static_argnums=3)(plant, scene64, trials, CFG), trials
+
+
+def test_at_rest_while_looking_and_the_move_holds_the_looks_twist(noisy_run):
+    result, _ = noisy_run
+    traj = jax.tree.map(np.asarray, result.trajectory)
+    seen_look = False
+    for b in range(2):
+        phase, twist, active = traj["look_phase"][b], traj["twist"][b], traj["active"][b]
+        trans, rot = traj["tool_trans"][b], traj["tool_rot"][b]
+        for i in np.flatnonzero(active & (phase >= 0)):
+            seen_look = True
+            p = phase[i]
+            if p < K - 1:  # looking: zero twist, the next frame at the same pose
+                assert np.all(twist[i] == 0), (b, i, p)
+                np.testing.assert_array_equal(trans[i + 1], trans[i])
+                np.testing.assert_array_equal(rot[i + 1], rot[i])
+            else:  # moving: the twist of the look's last frame, its rotation for M_ROT steps only
+                first = i - (p - (K - 1))
+                held = twist[first]
+                expect = np.concatenate([held[:3] if p - (K - 1) < M_ROT else np.zeros(3), held[3:]])
+                np.testing.assert_array_equal(twist[i], expect)
+    assert seen_look  # the per-frame rule started the endgame in these trials
+
+
+def test_only_a_looks_mean_stops_the_trial(noisy_run):
+    result, _ = noisy_run
+    traj = jax.tree.map(np.asarray, result.trajectory)
+    converged = np.asarray(result.outcome) == Outcome.CONVERGED
+    assert converged.any()
+    for b in np.flatnonzero(converged):
+        last = int(result.steps[b])  # the step on which the rule held (the trial's last, not moved)
+        assert traj["look_phase"][b][last] == K - 1
+        assert traj["active"][b][last] and not traj["active"][b][last + 1 :].any()
+
+
+def test_a_looks_thresholds_are_those_of_a_mean(scene64, noisy_run):
+    _, trials = noisy_run
+    trial = jax.tree.map(lambda x: x[0], trials)
+    prep = loop.prepare(scene64, trial, CFG)
+    # K frames against a 4-frame goal: σ√(1/K + 1/4) against σ√(1 + 1/4) for a single frame
+    ratio = float(prep.d_floor_look / prep.d_floor)
+    assert ratio == pytest.approx(np.sqrt((1 / K + 1 / 4) / (1 + 1 / 4)), rel=0.35)
+    assert float(prep.stop_d_look) < float(prep.stop_d)
+
+
+def test_goal_frames_average_the_goal_image(scene64):
+    trials = paper.trials_for(paper.SETS[2], 1, 3, control.Gains.default(jnp.float64), 0.5, dtype=jnp.float64)
+    trial = jax.tree.map(lambda x: x[0], trials)
+    sigmas = []
+    for frames in (1, 64):
+        prep = loop.prepare(scene64, trial, loop.LoopConfig(samples_per_edge=8, goal_frames=frames))
+        sigmas.append(float(prep.ctx.noise_px))
+    # the line-fit noise of a 64-frame mean is σ/8 (within the estimate's scatter)
+    assert sigmas[1] == pytest.approx(sigmas[0] / 8, rel=0.3)
+
+
+@pytest.mark.parametrize(
+    "fields, name",
+    [
+        (dict(dwell_frames=4, filter_gain=0.5), "filter_gain"),
+        (dict(dwell_move_steps=3, dwell_rotation_steps=4), "dwell_rotation_steps"),
+        (dict(goal_frames=0), "goal_frames"),
+        (dict(dwell_frames=-1), "dwell_frames"),
+    ],
+)
+def test_bad_settings_name_the_field(fields, name):
+    with pytest.raises(ValueError, match=name):
+        loop.LoopConfig(**fields)
