@@ -15,9 +15,9 @@ kinematic plant, float32, early exit. A *variant* is an estimator, a filter gain
   (``√(d² − d₀²)``), stop when that is below 1.5 d₀ for 3 steps;
 * ``floor_filter``: as ``floor`` with the temporal filter (gain 0.3);
 * ``look``: ``vanishing_f``, a goal image averaged over 64 frames at rest, the noise-aware rule
-  with measured floors (d and θ, factor 2, held 3 steps) starting look-and-move
-  (:mod:`jvs.dwell`: 32 frames at rest, then 30 steps of the law's translation, the first 4 with
-  its rotation), which stops on a look's mean; 1000 steps.
+  with measured floors (d and θ, factor 1.2, held 3 steps) starting look-and-move
+  (:mod:`jvs.dwell`: 32 frames at rest, then 30 steps of the law's translation scaled by the
+  secant step, the first 4 with its rotation), which stops on a look's mean; 1000 steps.
 
 Prints one row per (σ, variant, set): convergence rate, median steps, final tool errors (median
 / q95, all trials) and the share of trials that stopped converged within 0.3° and 3 mm.
@@ -58,7 +58,7 @@ VARIANTS = {
         estimator="vanishing_f",
         stop_d_px=1.0,
         stop_theta_deg=0.02,
-        stop_noise_factor=2.0,
+        stop_noise_factor=1.2,
         floor_samples=16,
         stop_hold=3,
         goal_frames=64,
@@ -87,7 +87,8 @@ def main(argv=None) -> None:
     extra = {}
     for kv in args.set:
         k, v = kv.split("=")
-        extra[k] = type(getattr(loop.LoopConfig(), k))(v)
+        kind = type(getattr(loop.LoopConfig(), k))
+        extra[k] = v.lower() in ("1", "true", "yes") if kind is bool else kind(v)
     print(
         f"{args.trials} trials per set, kinematic plant, float32, JAX {jax.__version__} on {jax.devices()[0].device_kind}\n"
     )

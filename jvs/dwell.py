@@ -18,6 +18,14 @@ loop switches to a cycle of ``K + m − 1`` steps:
 * **move**: its twist is held for m steps (a step of ``k m dt`` of the way: ``k_ω m dt`` of θ̂,
   which Theorem 1's margin must tolerate as a gain), then the next look begins.
 
+How far a move of the paper's ``v = −k_v d t̂`` goes depends on the direction: d(T) changes by a
+few px per mm of depth and several times that laterally. With ``adapt`` the translation's length
+is set by a secant step on the signed parallax ``s = d · t_target`` (``t_target`` is in the goal
+camera's frame, which does not move): the last move covered the share
+``f = 1 − (s_now · s_prev)/|s_prev|²`` of the way (above 1 if it overshot, which turns
+``t_target`` around), and the next one is scaled by ``aim / f`` (clipped), so that it covers about
+``aim`` of what is left (:func:`adapt`).
+
 Assumes what the ideal camera model has: noise independent from frame to frame (a real tracker's
 frame-to-frame correlated error averages less) and a plant that is at rest when commanded zero
 (the kinematic plant; an arm's lag shows as the first frames of a look still moving).
@@ -51,6 +59,8 @@ class Look:
       edges_sum: (E, S, 2) the sum of this look's edge samples so far (px).
       valid: () bool, every frame of this look was valid.
       twist: (6,) the twist held while moving (the law's, from the mean of the last look).
+      s_prev: (3,) the signed parallax ``d · t_target`` of the last look's mean (px).
+      v_gain: () the multiplier of the law's translation in the moves (:func:`adapt`).
     """
 
     phase: jax.Array
@@ -58,6 +68,8 @@ class Look:
     edges_sum: jax.Array
     valid: jax.Array
     twist: jax.Array
+    s_prev: jax.Array
+    v_gain: jax.Array
 
     @staticmethod
     def empty(n_corners: int, edge_shape: tuple[int, int], dtype) -> Look:
@@ -67,6 +79,8 @@ class Look:
             edges_sum=jnp.zeros(tuple(edge_shape) + (2,), dtype),
             valid=jnp.array(True),
             twist=jnp.zeros(6, dtype),
+            s_prev=jnp.zeros(3, dtype),
+            v_gain=jnp.ones((), dtype),
         )
 
 
@@ -90,3 +104,23 @@ def next_phase(phase: jax.Array, enter: jax.Array, frames: int, move_steps: int)
     """The phase of the next step: :data:`SERVO` until ``enter``, then the look-and-move cycle."""
     cycle = frames + move_steps - 1
     return jnp.where(phase == SERVO, jnp.where(enter, 0, SERVO), (phase + 1) % cycle).astype(jnp.int32)
+
+
+def adapt(look: Look, d: jax.Array, t_target: jax.Array, aim: float = 0.8) -> tuple[jax.Array, jax.Array]:
+    """The next move's translation multiplier and this look's signed parallax (a secant step).
+
+    Args:
+      look: the state before this look's estimate (``s_prev``, ``v_gain`` of the last one).
+      d: () this look's d(T) (px); t_target: (3,) its unit ``ÃT/‖ÃT‖`` (goal camera frame).
+      aim: the share of the remaining way the next move should cover.
+
+    Returns:
+      ``(v_gain, s)``: the multiplier (in [1/4, 8]) and ``s = d · t_target``. The first look of a
+      trial (``s_prev`` zero) keeps the multiplier.
+    """
+    s = d * t_target
+    prev_sq = jnp.sum(look.s_prev**2)
+    has_prev = prev_sq > 0
+    covered = 1.0 - jnp.sum(s * look.s_prev) / jnp.where(has_prev, prev_sq, 1.0)
+    gain = look.v_gain * aim / jnp.clip(covered, 0.25, 2.0)
+    return jnp.where(has_prev, jnp.clip(gain, 0.25, 8.0), look.v_gain), s

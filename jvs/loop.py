@@ -124,6 +124,9 @@ class LoopConfig:
         (``k_ω · this · dt`` of θ̂ per move); 0 (default): all m. d(T) is a weak measure of the
         translation along the optical axis (a few px per mm), so a move needs more steps for the
         translation than for the rotation.
+      dwell_adapt: scale each move's translation by a secant step on the looks' signed parallax
+        ``d · t_target`` (:func:`jvs.dwell.adapt`): the share of the way a move covers differs
+        several-fold between depth and lateral errors.
       checkpoint: rematerialise each step in the reverse pass (``jax.checkpoint`` on the scan
         body): reverse-mode memory per trial-step falls from ≈ 31 kB to the carry's ≈ 50 B for
         about 1.8× the time per gradient (BENCHMARKS.md, session 3); no effect on values.
@@ -152,6 +155,7 @@ class LoopConfig:
     dwell_frames: int = 0
     dwell_move_steps: int = 6
     dwell_rotation_steps: int = 0
+    dwell_adapt: bool = True
     checkpoint: bool = False
     early_exit: bool = False
 
@@ -478,6 +482,14 @@ def step(plant: Plant, scene: Scene, trial: Trial, cfg: LoopConfig, prep: Prepar
     held = jnp.where(rule & ~looking, state.held + 1, 0).astype(jnp.int32)
     converged = held >= cfg.stop_hold
     if endgame:  # the per-frame rule starts the endgame; only a look's mean may stop the trial
+        if cfg.dwell_adapt and law.needs_estimate:
+            v_gain, s_now = dwell.adapt(state.look, est.d, est.t_target)
+            twist = jnp.concatenate([twist[:3], jnp.where(evaluating, v_gain, 1.0) * twist[3:]])
+            look = dataclasses.replace(
+                look,
+                v_gain=jnp.where(evaluating, v_gain, look.v_gain),
+                s_prev=jnp.where(evaluating, s_now, look.s_prev),
+            )
         look = dataclasses.replace(
             look,
             phase=dwell.next_phase(state.look.phase, converged, cfg.dwell_frames, cfg.dwell_move_steps),

@@ -132,3 +132,19 @@ def test_goal_frames_average_the_goal_image(scene64):
 def test_bad_settings_name_the_field(fields, name):
     with pytest.raises(ValueError, match=name):
         loop.LoopConfig(**fields)
+
+
+def test_adapt_is_a_secant_step_on_the_signed_parallax():
+    look = dwell.Look.empty(3, (2, 4), jnp.float64)
+    t = jnp.array([0.6, 0.0, 0.8])
+    gain, s = dwell.adapt(look, jnp.asarray(10.0), t)  # the first look: nothing to compare with
+    assert float(gain) == 1.0
+    np.testing.assert_allclose(s, 10.0 * np.asarray(t))
+    look = dataclasses.replace(look, s_prev=s, v_gain=jnp.asarray(2.0))
+    # half the way covered: the next move is scaled by 0.8 / 0.5
+    assert float(dwell.adapt(look, jnp.asarray(5.0), t)[0]) == pytest.approx(2.0 * 0.8 / 0.5)
+    # overshot to the other side (t_target turned around): 1.5 of the way, the move shrinks
+    assert float(dwell.adapt(look, jnp.asarray(5.0), -t)[0]) == pytest.approx(2.0 * 0.8 / 1.5)
+    # no progress at all: the share is clipped at 1/4 and the multiplier at 8
+    assert float(dwell.adapt(look, jnp.asarray(10.0), t)[0]) == pytest.approx(2.0 * 0.8 / 0.25)
+    assert float(dwell.adapt(dataclasses.replace(look, v_gain=jnp.asarray(7.0)), jnp.asarray(10.0), t)[0]) == 8.0
