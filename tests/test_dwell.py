@@ -62,8 +62,15 @@ def test_look_sums_restart_at_each_look_and_average_exactly():
 
 @pytest.fixture(scope="module")
 def noisy_run(scene64, plant):
+    """Two noisy trials with look-and-move, and their per-trial constants (one compile)."""
     trials = paper.trials_for(paper.SETS[2], 2, 7, control.Gains.default(jnp.float64), 0.3, dtype=jnp.float64)
-    return jax.jit(loop.run_batch, static_argnums=3)(plant, scene64, trials, CFG), trials
+
+    @jax.jit
+    def run(trials):
+        prep = jax.vmap(lambda t: loop.prepare(scene64, t, CFG))(trials)
+        return loop.run_batch(plant, scene64, trials, CFG), prep
+
+    return run(trials)
 
 
 def test_at_rest_while_looking_and_the_move_holds_the_looks_twist(noisy_run):
@@ -99,14 +106,12 @@ def test_only_a_looks_mean_stops_the_trial(noisy_run):
         assert traj["active"][b][last] and not traj["active"][b][last + 1 :].any()
 
 
-def test_a_looks_thresholds_are_those_of_a_mean(scene64, noisy_run):
-    _, trials = noisy_run
-    trial = jax.tree.map(lambda x: x[0], trials)
-    prep = loop.prepare(scene64, trial, CFG)
+def test_a_looks_thresholds_are_those_of_a_mean(noisy_run):
+    _, prep = noisy_run
     # K frames against a 4-frame goal: σ√(1/K + 1/4) against σ√(1 + 1/4) for a single frame
-    ratio = float(prep.d_floor_look / prep.d_floor)
-    assert ratio == pytest.approx(np.sqrt((1 / K + 1 / 4) / (1 + 1 / 4)), rel=0.35)
-    assert float(prep.stop_d_look) < float(prep.stop_d)
+    ratio = np.asarray(prep.d_floor_look / prep.d_floor)
+    np.testing.assert_allclose(ratio, np.sqrt((1 / K + 1 / 4) / (1 + 1 / 4)), rtol=0.35)
+    assert np.all(np.asarray(prep.stop_d_look) < np.asarray(prep.stop_d))
 
 
 def test_goal_frames_average_the_goal_image(scene64):
