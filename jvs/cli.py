@@ -534,7 +534,7 @@ def _cmd_worst_case(args) -> int:
     )
     figures = []
     if cfg.output.figures:
-        figures = plotting.worst_case_figures(np.asarray(res.history), out)
+        figures = plotting.worst_case_figures(np.asarray(res.history), out, settings.objective)
         figures += plotting.run_figures(
             traj,
             lcfg.dt,
@@ -567,6 +567,153 @@ def _cmd_worst_case(args) -> int:
     print(json.dumps(_finite_or_none(summary["worst"]), indent=2))
     print(f"wrote {out}")
     return 0
+
+
+def _cmd_sensitivity(args) -> int:
+    import jax
+    import jax.numpy as jnp
+
+    from jvs import plotting, sensitivity, worst_case
+
+    cfg = _load(args, "sensitivity")
+    out = _prepare_out(cfg, "sensitivity", args.force)
+    wc = cfg.worst_case
+    settings = wc.settings()
+    n = len(worst_case.PARAMS)
+    at = np.zeros(n) if args.at is None else np.asarray(args.at, np.float64)
+    if at.shape != (n,) or not np.all(np.isfinite(at)):
+        raise cfgmod.ConfigError(f"--at: expected {n} finite numbers ({', '.join(worst_case.PARAMS)}), got {args.at}")
+    grid = [] if args.grid is None else args.grid.split(",")
+    if len(grid) not in (0, 2) or any(g not in worst_case.PARAMS for g in grid) or len(set(grid)) != len(grid):
+        raise cfgmod.ConfigError(
+            f"--grid: expected two different names of {list(worst_case.PARAMS)}, got {args.grid!r}"
+        )
+    dtype = worst_case.default_dtype(cfg.loop.max_steps) if wc.dtype == "auto" else getattr(jnp, wc.dtype)
+    if dtype == jnp.float64:
+        jax.config.update("jax_enable_x64", True)
+    setup = cfgmod.build(cfg, dtype)
+    base = cfgmod.build_trial(cfg, setup)
+    cfgmod.check_reachable(setup, base)
+    lcfg = worst_case.search_loop_config(setup.loop)
+    key = worst_case._trace_key(settings)
+    half = np.asarray(wc.bounds.half_widths(jnp.float64))
+    _say("sensitivity", f"gradient and curvature of {settings.objective} at the point (compiling first)…")
+    sens = sensitivity.sensitivity(jnp.asarray(at, dtype), setup.plant, setup.scene, base, cfg=lcfg, settings=key)
+    per_param = {
+        name: dict(grad=float(sens.grad[i]), curvature=float(sens.curvature[i]), box_half_width=float(half[i]))
+        for i, name in enumerate(worst_case.PARAMS)
+    }
+    at_named = {name: float(at[i]) for i, name in enumerate(worst_case.PARAMS)}
+    summary = dict(
+        objective=settings.objective,
+        units=worst_case.OBJECTIVES[settings.objective],
+        dtype=jnp.dtype(dtype).name,
+        horizon_s=lcfg.max_steps * lcfg.dt,
+        at=at_named,
+        value=float(sens.value),
+        params=per_param,
+    )
+    if args.box > 0:
+        _say("sensitivity", f"local worst case over ±{args.box:g} of the worst_case box around the point…")
+        lw = sensitivity.local_worst(at, args.box * half, setup.plant, setup.scene, base, lcfg, settings)
+        local = summary["local_worst"] = dict(
+            box_fraction=args.box,
+            value=float(lw.value),
+            corner_value=float(lw.corner_value),
+            rollouts=int(lw.rollouts),
+            **{name: float(lw.z[i]) for i, name in enumerate(worst_case.PARAMS)},
+        )
+    else:
+        local = None
+    figures = []
+    if grid:
+        i, j = (worst_case.PARAMS.index(g) for g in grid)
+        xs = np.linspace(-half[i], half[i], args.points) * args.grid_scale
+        ys = np.linspace(-half[j], half[j], args.points) * args.grid_scale
+        pts = np.tile(at, (args.points * args.points, 1))
+        pts[:, i] = np.repeat(xs, args.points)
+        pts[:, j] = np.tile(ys, args.points)
+        _say("sensitivity", f"{len(pts)} grid points over {grid[0]} × {grid[1]}…")
+        g = jax.vmap(lambda z: sensitivity.sensitivity(z, setup.plant, setup.scene, base, cfg=lcfg, settings=key))(
+            jnp.asarray(pts, dtype)
+        )
+        shape = (args.points, args.points)
+        maps = dict(
+            value=np.asarray(g.value).reshape(shape),
+            grad=np.asarray(g.grad).reshape(shape + (n,)),
+            curvature=np.asarray(g.curvature).reshape(shape + (n,)),
+        )
+        np.savez(
+            os.path.join(out, "grid.npz"),
+            x=xs,
+            y=ys,
+            x_param=grid[0],
+            y_param=grid[1],
+            params=worst_case.PARAMS,
+            **maps,
+        )
+        summary["grid"] = dict(
+            x_param=grid[0], y_param=grid[1], points=args.points, value_max=float(np.nanmax(maps["value"]))
+        )
+        if cfg.output.figures:
+            figures.append(
+                plotting.sensitivity_grid_figure(
+                    xs, ys, maps, grid, i, j, settings.objective, os.path.join(out, "grid.png")
+                )
+            )
+    if cfg.output.figures:
+        figures.insert(
+            0, plotting.sensitivity_figure(per_param, settings.objective, os.path.join(out, "sensitivity.png"))
+        )
+    report = (
+        f"# jvs sensitivity\n\nObjective `{settings.objective}` ({worst_case.OBJECTIVES[settings.objective]}), "
+        f"{jnp.dtype(dtype).name}, stop rule "
+        f"off, {lcfg.max_steps * lcfg.dt:.2f} s horizon; value {float(sens.value):.4g} at the point.\n\n"
+        "| parameter | at | ∂f/∂z | ∂²f/∂z² | box half-width |\n|---|---|---|---|---|\n"
+        + "".join(
+            f"| {k} | {at_named[k]:.4g} | {v['grad']:.4g} | {v['curvature']:.4g} | {v['box_half_width']:.4g} |\n"
+            for k, v in per_param.items()
+        )
+        + (
+            f"\nLocal worst case over ±{args.box:g} of the box: {local['value']:.4g} "
+            f"(the gradient's corner: {local['corner_value']:.4g}; {local['rollouts']} rollouts).\n"
+            if local is not None
+            else ""
+        )
+        + "\n"
+        + "".join(f"![]({os.path.relpath(f, out)})\n" for f in figures)
+    )
+    _write_common(out, cfg, "sensitivity", summary, report)
+    print(json.dumps(_finite_or_none(dict(value=summary["value"], params=per_param)), indent=2))
+    print(f"wrote {out}")
+    return 0
+
+
+def _floats(text: str) -> list[float]:
+    try:
+        return [float(x) for x in text.split(",")]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected comma-separated numbers, got {text!r}") from None
+
+
+def _sensitivity_args(p):
+    _config_args(p)
+    p.add_argument(
+        "--at",
+        type=_floats,
+        help="the calibration error z (10 comma-separated numbers, jvs.worst_case.PARAMS order); default 0, exact",
+    )
+    p.add_argument(
+        "--box",
+        type=float,
+        default=0.0,
+        help="also the local worst case over ±this fraction of the worst_case box around the point (0: skip)",
+    )
+    p.add_argument("--grid", help="two parameters, e.g. r_tilde_x,log_fx_scale: value, gradient and curvature maps")
+    p.add_argument("--points", type=_positive(int), default=7, help="grid points per axis")
+    p.add_argument(
+        "--grid-scale", type=float, default=1.0, dest="grid_scale", help="the grid spans ±this fraction of the box"
+    )
 
 
 def _worst_case_args(p):
@@ -718,6 +865,12 @@ COMMANDS = {
         Command("compare", "the same sweep for several control laws (--laws a,b,c)", _compare_args, _cmd_compare),
         Command("reproduce", "the paper's section 3 experiments on the simulated arm", _reproduce_args, _cmd_reproduce),
         Command("worst-case", "gradient search for the worst calibration error", _worst_case_args, _cmd_worst_case),
+        Command(
+            "sensitivity",
+            "gradient and curvature of a worst-case objective per calibration parameter, at a point or a grid",
+            _sensitivity_args,
+            _cmd_sensitivity,
+        ),
         Command("plot", "redraw the figures of a `jvs run` folder", _plot_args, _cmd_plot),
         Command(
             "config",

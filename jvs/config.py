@@ -534,6 +534,8 @@ USES: dict[str, dict[str, frozenset | None]] = {
         trial=frozenset({"start_rotvec_deg", "start_trans_m", "noise_px", "seed"}),
     ),
 }
+# the objective, its weights, the dtype and the box of the worst-case search, at a point or a grid
+USES["sensitivity"] = USES["worst-case"]
 
 
 def _check_uses(data: dict, command: str) -> None:

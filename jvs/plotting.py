@@ -478,14 +478,15 @@ def reproduce_figures(rows: Sequence, out_dir: str) -> list[str]:
 # --------------------------------------------------------------------------- jvs worst-case
 
 
-def worst_case_figures(history, out_dir: str) -> list[str]:
-    """``jvs worst-case``: the objective against Adam iteration, one line per start.
+def worst_case_figures(history, out_dir: str, objective: str = "final_error") -> list[str]:
+    """``jvs worst-case``: the objective against iteration, one line per start.
 
     Args:
-      history: (iterations, starts) objective (final tool error, ° + mm) of each start's iterate
-        before each Adam step (:attr:`jvs.worst_case.SearchResult.history`; row 0 = the random
-        start); non-finite values leave gaps.
+      history: (iterations, starts) objective of each start's iterate before each step
+        (:attr:`jvs.worst_case.SearchResult.history`; row 0 = the start); non-finite values leave
+        gaps.
       out_dir: folder for the PNG.
+      objective: the key of :data:`jvs.worst_case.OBJECTIVES` that ``history`` holds (the y label).
 
     Returns:
       ``[out_dir/objective.png]``.
@@ -504,8 +505,10 @@ def worst_case_figures(history, out_dir: str) -> list[str]:
         lw, z = (2.4, 3) if s == worst else (1.0, 2)
         label = f"start {s}" + (" (worst found)" if s == worst else "") if starts <= 10 or s == worst else None
         ax.plot(it, h[:, s], "-", marker="." if iters <= 60 else None, ms=3, lw=lw, color=color, zorder=z, label=label)
-    ax.set_xlabel("Adam iteration (0: the random start)")
-    ax.set_ylabel("objective: final tool error (° + mm)")
+    from jvs import worst_case
+
+    ax.set_xlabel("iteration (0: the start)")
+    ax.set_ylabel(f"{objective}\n({worst_case.OBJECTIVES[objective].split(' (')[0]})", fontsize=8)
     ax.set_title(f"Worst-case search: {starts} starts × {iters} iterations")
     ax.grid(alpha=0.3)
     if starts:
@@ -514,6 +517,57 @@ def worst_case_figures(history, out_dir: str) -> list[str]:
     if nonfinite:
         ax.text(0.01, 0.01, f"{nonfinite} non-finite values not drawn", transform=ax.transAxes, fontsize=8)
     return [_save(fig, os.path.join(out_dir, "objective.png"))]
+
+
+def sensitivity_figure(per_param: dict, objective: str, path: str) -> str:
+    """``jvs sensitivity``: the gradient and the curvature of the objective per parameter, each
+    times the parameter's box half-width h (``h ∂f/∂z`` and ``h² ∂²f/∂z²``: the first- and
+    second-order change across the box, in the objective's units, comparable across parameters).
+
+    Args:
+      per_param: name -> dict(grad, curvature, box_half_width).
+      objective: its name (title).
+      path: the PNG.
+    """
+    names = list(per_param)
+    h = np.array([per_param[k]["box_half_width"] for k in names])
+    first = np.array([per_param[k]["grad"] for k in names]) * h
+    second = np.array([per_param[k]["curvature"] for k in names]) * h**2
+    y = np.arange(len(names))
+    fig, ax = plt.subplots(figsize=(7.0, 0.35 * len(names) + 1.4), layout="constrained")
+    ax.barh(y - 0.2, first, height=0.4, label="h · ∂f/∂z (first order)")
+    ax.barh(y + 0.2, second, height=0.4, label="h² · ∂²f/∂z² (curvature)")
+    ax.set_yticks(y, names, fontsize=8)
+    ax.invert_yaxis()
+    ax.axvline(0.0, color="k", lw=0.6)
+    ax.set_xlabel(f"change of {objective} across the box half-width h")
+    ax.set_title(f"Sensitivity of {objective}")
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3, axis="x")
+    return _save(fig, path)
+
+
+def sensitivity_grid_figure(xs, ys, maps: dict, names, i: int, j: int, objective: str, path: str) -> str:
+    """``jvs sensitivity --grid``: the objective over two parameters and its curvature along each.
+
+    Args:
+      xs, ys: (P,) grid coordinates of parameters ``names[0]`` (index i) and ``names[1]`` (index j).
+      maps: value (P, P), grad and curvature (P, P, 10), indexed [x, y].
+      objective: its name; path: the PNG.
+    """
+    fig, axes = plt.subplots(1, 3, figsize=(13.0, 4.0), layout="constrained")
+    panels = (
+        (maps["value"], objective),
+        (maps["curvature"][..., i], f"∂²f/∂{names[0]}²"),
+        (maps["curvature"][..., j], f"∂²f/∂{names[1]}²"),
+    )
+    for ax, (v, title) in zip(axes, panels):
+        m = ax.pcolormesh(_edges(np.asarray(xs)), _edges(np.asarray(ys)), np.asarray(v).T, shading="flat")
+        fig.colorbar(m, ax=ax)
+        ax.set_xlabel(names[0])
+        ax.set_ylabel(names[1])
+        ax.set_title(title, fontsize=9)
+    return _save(fig, path)
 
 
 # --------------------------------------------------------------------------- image mode

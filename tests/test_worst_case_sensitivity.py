@@ -45,3 +45,43 @@ def test_local_worst_beats_its_corner_and_stays_in_the_box(setup):
     assert res.rollouts <= 2 + 3
     with pytest.raises(ValueError, match="delta"):
         sensitivity.local_worst(np.zeros(10), -delta, KinematicPlant(), scene, base, cfg, SETTINGS)
+
+
+def test_cli_writes_the_sensitivity_and_its_grid(tmp_path):
+    """`jvs sensitivity`: the numbers of the Python API at the point, a grid of the right shape,
+    and a bad --grid name refused with the flag named."""
+    import json
+
+    import yaml
+
+    from jvs import cli
+    from jvs import config as cfgmod
+
+    path = tmp_path / "s.yaml"
+    path.write_text(
+        yaml.safe_dump(
+            dict(
+                loop=dict(estimator="oracle", max_steps=5),
+                trial=dict(start_rotvec_deg=[5.0, -4.0, 3.0], start_trans_m=[0.02, -0.01, 0.03]),
+                worst_case=dict(objective="final_error", dtype="float64"),
+                output=dict(figures=False),
+            )
+        )
+    )
+    at = [0.05, -0.03, 1.0, 5.0, -4.0, 0.1, -0.05, 0.08, 0.02, -0.01]
+    out = tmp_path / "run"
+    args = ["sensitivity", str(path), "--out", str(out), "--at", ",".join(map(str, at))]
+    assert cli.main([*args, "--grid", "r_tilde_x,pp_dx_px", "--points", "2"]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    cfg = cfgmod.load(str(path), command="sensitivity")
+    setup = cfgmod.build(cfg, DT)
+    base = cfgmod.build_trial(cfg, setup)
+    lcfg = worst_case.search_loop_config(setup.loop)
+    ref = sensitivity.sensitivity(jnp.asarray(at, DT), setup.plant, setup.scene, base, cfg=lcfg, settings=SETTINGS)
+    assert summary["value"] == pytest.approx(float(ref.value), rel=1e-9)
+    for i, name in enumerate(worst_case.PARAMS):
+        assert summary["params"][name]["grad"] == pytest.approx(float(ref.grad[i]), rel=1e-7, abs=1e-12)
+    grid = np.load(out / "grid.npz")
+    assert grid["value"].shape == (2, 2) and grid["curvature"].shape == (2, 2, 10)
+    assert np.all(np.isfinite(grid["value"])) and len(set(np.round(grid["value"].ravel(), 9))) > 1
+    assert cli.main([*args, "--force", "--grid", "r_tilde_x,nope"]) == 2
