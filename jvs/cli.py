@@ -716,6 +716,112 @@ def _sensitivity_args(p):
     )
 
 
+def _cmd_design(args) -> int:
+    import dataclasses as dc
+
+    import jax
+    import jax.numpy as jnp
+
+    from jvs import design, plotting, worst_case
+
+    if args.objective is not None:
+        args.overrides = [*args.overrides, f"worst_case.objective={args.objective}"]
+    cfg = _load(args, "design")
+    out = _prepare_out(cfg, "design", args.force)
+    wc = cfg.worst_case
+    search = wc.settings()
+    try:
+        settings = design.DesignSettings(
+            cvar_alpha=args.alpha, iterations=args.iterations, learning_rate=args.learning_rate
+        )
+    except ValueError as e:
+        raise cfgmod.ConfigError(f"--{str(e).split(' ')[0].replace('_', '-')}: {e}") from None
+    dtype = worst_case.default_dtype(cfg.loop.max_steps) if wc.dtype == "auto" else getattr(jnp, wc.dtype)
+    if dtype == jnp.float64:
+        jax.config.update("jax_enable_x64", True)
+    setup = cfgmod.build(cfg, dtype)
+    base = cfgmod.build_trial(cfg, setup)
+    cfgmod.check_reachable(setup, base)
+    lcfg = worst_case.search_loop_config(setup.loop)
+    k_train, k_test = jax.random.split(jax.random.PRNGKey(cfg.trial.seed))
+    train = design.draw_calibrations(k_train, args.train, setup.scene, search, args.scale)
+    test = design.draw_calibrations(k_test, args.test, setup.scene, search, args.scale)
+    _say(
+        "design",
+        f"CVaR_{settings.cvar_alpha:g} of {search.objective} over {args.train} calibrations, "
+        f"{settings.iterations} Adam steps on log(k_ω, k_v) (compiling first)…",
+    )
+
+    def on_iteration(i, value, gains):
+        _say("design", f"iteration {i}: CVaR {value:.4g} at k_ω {float(gains.k_omega):.4g}, k_v {float(gains.k_v):.4g}")
+
+    res = design.design(setup.plant, setup.scene, base, lcfg, train, search, settings, on_iteration=on_iteration)
+    _say("design", f"held-out: {args.test} calibrations, initial and designed gains…")
+    held = dict(
+        initial=design.evaluate_gains(
+            base.gains, test, setup.plant, setup.scene, base, setup.loop, search, settings.cvar_alpha
+        ),
+        designed=design.evaluate_gains(
+            res.gains, test, setup.plant, setup.scene, base, setup.loop, search, settings.cvar_alpha
+        ),
+    )
+    summary = dict(
+        objective=search.objective,
+        units=worst_case.OBJECTIVES[search.objective],
+        cvar_alpha=settings.cvar_alpha,
+        dtype=jnp.dtype(dtype).name,
+        horizon_s=lcfg.max_steps * lcfg.dt,
+        train=dict(n=args.train, initial_cvar=res.initial_value, designed_cvar=res.value),
+        held_out=dict(n=args.test, **held),
+        gains=dict(k_omega=float(res.gains.k_omega), k_v=float(res.gains.k_v)),
+    )
+    np.savez(os.path.join(out, "design.npz"), history=res.history, log_gains=res.log_gains, train=train, test=test)
+    # the designed gains as a config: `jvs sweep`/`jvs run` with them
+    gains_cfg = dc.replace(cfg, control=dict(cfg.control, k_omega=float(res.gains.k_omega), k_v=float(res.gains.k_v)))
+    with open(os.path.join(out, "designed_control.yaml"), "w") as f:
+        yaml.safe_dump(dict(control=_resolved(gains_cfg, "run")["control"]), f, sort_keys=False)
+    figures = []
+    if cfg.output.figures:
+        figures.append(
+            plotting.design_figure(res.history, res.log_gains, search.objective, os.path.join(out, "design.png"))
+        )
+    rows = (
+        "converged",
+        "median_steps",
+        "objective_cvar",
+        "rot_err_deg_median",
+        "trans_err_mm_median",
+        "trans_err_mm_q95",
+    )
+    report = (
+        f"# jvs design\n\nCVaR_{settings.cvar_alpha:g} of `{search.objective}` "
+        f"({worst_case.OBJECTIVES[search.objective]}) over {args.train} training calibrations inside Theorem 1's set "
+        f"({args.scale:g} × the worst_case box), {jnp.dtype(dtype).name}: {res.initial_value:.4g} → {res.value:.4g}. "
+        f"Gains k_ω {float(base.gains.k_omega):.4g} → {float(res.gains.k_omega):.4g}, k_v "
+        f"{float(base.gains.k_v):.4g} → {float(res.gains.k_v):.4g} (`designed_control.yaml`).\n\n"
+        f"Held out ({args.test} other calibrations, the loop's stop rule for the outcome columns):\n\n"
+        "| metric | initial | designed |\n|---|---|---|\n"
+        + "".join(f"| {r} | {held['initial'][r]} | {held['designed'][r]} |\n" for r in rows)
+        + "\n"
+        + "".join(f"![]({os.path.relpath(f, out)})\n" for f in figures)
+    )
+    _write_common(out, cfg, "design", summary, report)
+    print(json.dumps(_finite_or_none(summary), indent=2))
+    print(f"wrote {out}")
+    return 0
+
+
+def _design_args(p):
+    _config_args(p)
+    p.add_argument("--train", type=_positive(int), default=64, help="training calibrations")
+    p.add_argument("--test", type=_positive(int), default=256, help="held-out calibrations")
+    p.add_argument("--iterations", type=_positive(int), default=30, help="Adam steps")
+    p.add_argument("--alpha", type=float, default=0.25, help="CVaR share of the worst calibrations (1: the mean)")
+    p.add_argument("--learning-rate", type=float, default=0.1, dest="learning_rate", help="Adam step in log k")
+    p.add_argument("--scale", type=float, default=0.5, help="calibrations drawn in this fraction of the box")
+    p.add_argument("--objective", default="pose_integral", help="worst_case.objective to minimise")
+
+
 def _worst_case_args(p):
     _config_args(p)
     p.add_argument("--starts", type=_positive(int), help="parallel starts (worst_case.starts)")
@@ -870,6 +976,9 @@ COMMANDS = {
             "gradient and curvature of a worst-case objective per calibration parameter, at a point or a grid",
             _sensitivity_args,
             _cmd_sensitivity,
+        ),
+        Command(
+            "design", "gains that minimise the worst share of an objective over calibrations", _design_args, _cmd_design
         ),
         Command("plot", "redraw the figures of a `jvs run` folder", _plot_args, _cmd_plot),
         Command(

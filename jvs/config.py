@@ -536,6 +536,8 @@ USES: dict[str, dict[str, frozenset | None]] = {
 }
 # the objective, its weights, the dtype and the box of the worst-case search, at a point or a grid
 USES["sensitivity"] = USES["worst-case"]
+# the same, the gains of `control` as the design's start
+USES["design"] = USES["worst-case"]
 
 
 def _check_uses(data: dict, command: str) -> None:

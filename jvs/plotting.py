@@ -570,6 +570,32 @@ def sensitivity_grid_figure(xs, ys, maps: dict, names, i: int, j: int, objective
     return _save(fig, path)
 
 
+def design_figure(history, log_gains, objective: str, path: str) -> str:
+    """``jvs design``: the CVaR against iteration, and the gains' path.
+
+    Args:
+      history: (I,) CVaR of each iterate (0: the initial gains); log_gains: (I, 2) log (k_ω, k_v).
+      objective: its name; path: the PNG.
+    """
+    h, lg = np.asarray(history), np.asarray(log_gains)
+    fig, (a1, a2) = plt.subplots(1, 2, figsize=(10.0, 3.8), layout="constrained")
+    a1.plot(np.arange(len(h)), h, ".-")
+    a1.set_xlabel("Adam iteration (0: initial gains)")
+    a1.set_ylabel(f"CVaR of {objective}")
+    a1.grid(alpha=0.3)
+    a2.plot(np.exp(lg[:, 0]), np.exp(lg[:, 1]), ".-")
+    a2.plot(np.exp(lg[0, 0]), np.exp(lg[0, 1]), "o", label="initial")
+    best = int(np.nanargmin(np.where(np.isfinite(h), h, np.nan)))
+    a2.plot(np.exp(lg[best, 0]), np.exp(lg[best, 1]), "*", ms=12, label="designed")
+    a2.set_xscale("log")
+    a2.set_yscale("log")
+    a2.set_xlabel("k_ω (rad/s)")
+    a2.set_ylabel("k_v (m/s per px)")
+    a2.legend(fontsize=8)
+    a2.grid(alpha=0.3)
+    return _save(fig, path)
+
+
 # --------------------------------------------------------------------------- image mode
 
 
