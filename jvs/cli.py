@@ -819,7 +819,7 @@ def _design_args(p):
     p.add_argument("--alpha", type=float, default=0.25, help="CVaR share of the worst calibrations (1: the mean)")
     p.add_argument("--learning-rate", type=float, default=0.1, dest="learning_rate", help="Adam step in log k")
     p.add_argument("--scale", type=float, default=0.5, help="calibrations drawn in this fraction of the box")
-    p.add_argument("--objective", default="pose_integral", help="worst_case.objective to minimise")
+    p.add_argument("--objective", help="objective to minimise (worst_case.objective; pose_integral: time to converge)")
 
 
 def _worst_case_args(p):
