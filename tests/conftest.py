@@ -11,7 +11,14 @@ Tests that need float32 build their inputs with explicit float32 dtypes.
 
 from __future__ import annotations
 
-import jax
+import os
+
+# The suite is dominated by XLA compiles of short rollouts, not by running them: LLVM's backend
+# optimisations off cut its time by about a fifth on the 2-core CPU (measured 2026-12-15) and leave
+# the HLO's semantics alone. Set before JAX starts its backend; a caller's own XLA_FLAGS win.
+os.environ.setdefault("XLA_FLAGS", "--xla_backend_optimization_level=0")
+
+import jax  # noqa: E402
 
 jax.config.update("jax_enable_x64", True)
 
