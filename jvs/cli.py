@@ -757,12 +757,14 @@ def _cmd_design(args) -> int:
 
     res = design.design(setup.plant, setup.scene, base, lcfg, train, search, settings, on_iteration=on_iteration)
     _say("design", f"held-out: {args.test} calibrations, initial and designed gains…")
+    # the outcome columns over replay_factor × the horizon, with the loop's stop rule
+    held_cfg = dc.replace(setup.loop, max_steps=setup.loop.max_steps * wc.replay_factor, early_exit=True)
     held = dict(
         initial=design.evaluate_gains(
-            base.gains, test, setup.plant, setup.scene, base, setup.loop, search, settings.cvar_alpha
+            base.gains, test, setup.plant, setup.scene, base, held_cfg, search, settings.cvar_alpha, lcfg.max_steps
         ),
         designed=design.evaluate_gains(
-            res.gains, test, setup.plant, setup.scene, base, setup.loop, search, settings.cvar_alpha
+            res.gains, test, setup.plant, setup.scene, base, held_cfg, search, settings.cvar_alpha, lcfg.max_steps
         ),
     )
     summary = dict(
@@ -799,7 +801,8 @@ def _cmd_design(args) -> int:
         f"({args.scale:g} × the worst_case box), {jnp.dtype(dtype).name}: {res.initial_value:.4g} → {res.value:.4g}. "
         f"Gains k_ω {float(base.gains.k_omega):.4g} → {float(res.gains.k_omega):.4g}, k_v "
         f"{float(base.gains.k_v):.4g} → {float(res.gains.k_v):.4g} (`designed_control.yaml`).\n\n"
-        f"Held out ({args.test} other calibrations, the loop's stop rule for the outcome columns):\n\n"
+        f"Held out ({args.test} other calibrations; the outcome columns with the loop's stop rule over "
+        f"{held_cfg.max_steps} steps, {wc.replay_factor}× the horizon):\n\n"
         "| metric | initial | designed |\n|---|---|---|\n"
         + "".join(f"| {r} | {held['initial'][r]} | {held['designed'][r]} |\n" for r in rows)
         + "\n"

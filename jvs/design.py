@@ -179,13 +179,15 @@ def evaluate_gains(
     cfg: loop.LoopConfig,
     search: worst_case.SearchSettings = worst_case.SearchSettings(objective="pose_integral"),
     alpha: float = 0.25,
+    horizon: int | None = None,
 ) -> dict:
     """Held-out metrics of ``gains`` over the calibrations ``zs`` (B, 10): the objective's CVaR
-    and mean with the stop rule off over ``cfg.max_steps``, and, with the stop rule of ``cfg``,
-    the converged share, median steps, and median / q95 final tool errors."""
+    and mean with the stop rule off over ``horizon`` steps (the design's), and, with the stop rule
+    of ``cfg`` over its ``max_steps``, the converged share, median steps, and median / q95 final
+    tool errors."""
     b = dataclasses.replace(base, gains=gains)
     key = worst_case._trace_key(search)
-    free = worst_case.search_loop_config(cfg)
+    free = worst_case.search_loop_config(dataclasses.replace(cfg, max_steps=horizon or cfg.max_steps, early_exit=False))
     values, _, _ = jax.jit(worst_case.evaluate, static_argnames=("cfg", "settings"))(
         zs, plant, scene, b, cfg=free, settings=key
     )
