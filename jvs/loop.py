@@ -124,7 +124,7 @@ class LoopConfig:
         (``k_ω · this · dt`` of θ̂ per move); 0 (default): all m. d(T) is a weak measure of the
         translation along the optical axis (a few px per mm), so a move needs more steps for the
         translation than for the rotation.
-      dwell_adapt: scale each move's translation by a secant step on the looks' signed parallax
+      dwell_adapt: (default on) scale each move's translation by a secant step on the looks' signed parallax
         ``d · t_target`` (:func:`jvs.dwell.adapt`): the share of the way a move covers differs
         several-fold between depth and lateral errors.
       checkpoint: rematerialise each step in the reverse pass (``jax.checkpoint`` on the scan
