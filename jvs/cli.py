@@ -735,7 +735,9 @@ def _cmd_design(args) -> int:
             cvar_alpha=args.alpha, iterations=args.iterations, learning_rate=args.learning_rate
         )
     except ValueError as e:
-        raise cfgmod.ConfigError(f"--{str(e).split(' ')[0].replace('_', '-')}: {e}") from None
+        field = str(e).split(" ")[0]
+        flag = {"cvar_alpha": "alpha", "learning_rate": "learning-rate"}.get(field, field)
+        raise cfgmod.ConfigError(f"--{flag}: {e}") from None
     dtype = worst_case.default_dtype(cfg.loop.max_steps) if wc.dtype == "auto" else getattr(jnp, wc.dtype)
     if dtype == jnp.float64:
         jax.config.update("jax_enable_x64", True)
