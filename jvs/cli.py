@@ -406,10 +406,28 @@ def _reproduce_args(p):
 # --------------------------------------------------------------------------- worst case
 
 
+def _worst_case_setup(cfg: cfgmod.Config):
+    """What `jvs worst-case`, `jvs sensitivity` and `jvs design` build from a config: the dtype
+    (``worst_case.dtype``; ``auto`` by the horizon), the setup, the base trial (checked reachable)
+    and the loop with the stop rule off (a fixed horizon makes the objective smooth)."""
+    import jax
+    import jax.numpy as jnp
+
+    from jvs import worst_case
+
+    wc = cfg.worst_case
+    dtype = worst_case.default_dtype(cfg.loop.max_steps) if wc.dtype == "auto" else getattr(jnp, wc.dtype)
+    if dtype == jnp.float64:
+        jax.config.update("jax_enable_x64", True)
+    setup = cfgmod.build(cfg, dtype)
+    base = cfgmod.build_trial(cfg, setup)
+    cfgmod.check_reachable(setup, base)
+    return dtype, setup, base, worst_case.search_loop_config(setup.loop)
+
+
 def _cmd_worst_case(args) -> int:
     import dataclasses as dc
 
-    import jax
     import jax.numpy as jnp
 
     from jvs import plotting, worst_case
@@ -426,17 +444,7 @@ def _cmd_worst_case(args) -> int:
     out = _prepare_out(cfg, "worst-case", args.force)
     wc = cfg.worst_case
     settings = wc.settings()
-    if wc.dtype == "auto":
-        dtype = worst_case.default_dtype(cfg.loop.max_steps)
-    else:
-        dtype = jnp.float64 if wc.dtype == "float64" else jnp.float32
-    if dtype == jnp.float64:
-        jax.config.update("jax_enable_x64", True)
-    setup = cfgmod.build(cfg, dtype)
-    base = cfgmod.build_trial(cfg, setup)
-    cfgmod.check_reachable(setup, base)
-    # A fixed horizon makes the objective smooth: the search rolls out without the stop rule.
-    lcfg = worst_case.search_loop_config(setup.loop)
+    dtype, setup, base, lcfg = _worst_case_setup(cfg)
     _say(
         "worst-case",
         f"{settings.n_starts} starts × {settings.iterations} iterations of {settings.objective} through "
@@ -588,13 +596,7 @@ def _cmd_sensitivity(args) -> int:
         raise cfgmod.ConfigError(
             f"--grid: expected two different names of {list(worst_case.PARAMS)}, got {args.grid!r}"
         )
-    dtype = worst_case.default_dtype(cfg.loop.max_steps) if wc.dtype == "auto" else getattr(jnp, wc.dtype)
-    if dtype == jnp.float64:
-        jax.config.update("jax_enable_x64", True)
-    setup = cfgmod.build(cfg, dtype)
-    base = cfgmod.build_trial(cfg, setup)
-    cfgmod.check_reachable(setup, base)
-    lcfg = worst_case.search_loop_config(setup.loop)
+    dtype, setup, base, lcfg = _worst_case_setup(cfg)
     key = worst_case._trace_key(settings)
     half = np.asarray(wc.bounds.half_widths(jnp.float64))
     _say("sensitivity", f"gradient and curvature of {settings.objective} at the point (compiling first)…")
@@ -738,13 +740,7 @@ def _cmd_design(args) -> int:
         field = str(e).split(" ")[0]
         flag = {"cvar_alpha": "alpha", "learning_rate": "learning-rate"}.get(field, field)
         raise cfgmod.ConfigError(f"--{flag}: {e}") from None
-    dtype = worst_case.default_dtype(cfg.loop.max_steps) if wc.dtype == "auto" else getattr(jnp, wc.dtype)
-    if dtype == jnp.float64:
-        jax.config.update("jax_enable_x64", True)
-    setup = cfgmod.build(cfg, dtype)
-    base = cfgmod.build_trial(cfg, setup)
-    cfgmod.check_reachable(setup, base)
-    lcfg = worst_case.search_loop_config(setup.loop)
+    dtype, setup, base, lcfg = _worst_case_setup(cfg)
     k_train, k_test = jax.random.split(jax.random.PRNGKey(cfg.trial.seed))
     train = design.draw_calibrations(k_train, args.train, setup.scene, search, args.scale)
     test = design.draw_calibrations(k_test, args.test, setup.scene, search, args.scale)
