@@ -2,7 +2,8 @@
 
 Both methods maximise the same objective (``final_error``: ° + mm of tool error after the
 horizon, stop rule off) over the same box, inside Theorem 1's set, on the kinematic plant with
-the oracle estimator (configs/worst_case.yaml: 50 steps of 0.04 s). Per seed, each method starts
+the oracle estimator (configs/worst_case.yaml: 50 steps of 0.04 s); ``--set plant.kind=mjx_arm``
+(repeatable config overrides) puts the MJX arm in the loop. Per seed, each method starts
 from cold caches (``jax.clear_caches()``: it pays its own compilation) and runs for ``--budget``
 seconds; the order of the two alternates with the seed, since the CPU is shared.
 
@@ -10,6 +11,10 @@ seconds; the order of the two alternates with the seed, since the CPU is shared.
   each iteration is S value-and-gradient rollouts);
 * random: :func:`jvs.worst_case.random_search`, uniform draws in the box kept when their margin
   lies in (0, 0.02) (free to compute), evaluated forward in batches of ``--batch``.
+
+``--compile-once`` compiles each method only at seed 0 and adds that compilation time (seed 0's
+first result less one warm iteration) to the clock of every later seed, which then runs warm for
+the budget less that charge: the same accounting at a fraction of the device time.
 
 ``--ablation`` instead compares the constraint handlings and optimisers at a fixed iteration count
 (compilation excluded): project/penalty/none × ascent/adam.
@@ -39,8 +44,9 @@ from jvs import worst_case
 ROOT = os.path.join(os.path.dirname(__file__), "..")
 
 
-def _setup(steps: int, dtype):
-    cfg = cfgmod.load(os.path.join(ROOT, "configs", "worst_case.yaml"), [f"loop.max_steps={steps}"], "worst-case")
+def _setup(steps: int, dtype, overrides: tuple[str, ...] = ()):
+    sets = [f"loop.max_steps={steps}", *overrides]
+    cfg = cfgmod.load(os.path.join(ROOT, "configs", "worst_case.yaml"), sets, "worst-case")
     setup = cfgmod.build(cfg, dtype)
     base = cfgmod.build_trial(cfg, setup)
     return setup, base, worst_case.search_loop_config(setup.loop)
@@ -53,33 +59,35 @@ def _gradient_trace(res: worst_case.SearchResult, starts: int):
 
 
 def bench(args) -> dict:
-    setup, base, lcfg = _setup(args.steps, jnp.float32)
+    setup, base, lcfg = _setup(args.steps, jnp.float32, tuple(args.set))
     settings = worst_case.SearchSettings(
         n_starts=args.starts, iterations=100000, learning_rate=args.learning_rate, margin_floor=args.floor
     )
     runs = []
+    charge = dict(gradient=0.0, random=0.0)  # --compile-once: seed 0's compilation, charged to later seeds
     for seed in range(args.seeds):
         row: dict[str, Any] = dict(seed=seed, load_before=os.getloadavg()[0])
         order = ("gradient", "random") if seed % 2 == 0 else ("random", "gradient")
         for method in order:
-            jax.clear_caches()
+            warm = args.compile_once and seed > 0
+            if not args.compile_once or (seed == 0 and method == order[0]):
+                jax.clear_caches()  # (with --compile-once only here: the two methods share no executable)
+            budget = args.budget - charge[method]
             traces0 = worst_case.compile_count()
             if method == "gradient":
-                res = worst_case.search(setup.plant, setup.scene, base, lcfg, settings, seed=seed, budget_s=args.budget)
+                res = worst_case.search(setup.plant, setup.scene, base, lcfg, settings, seed=seed, budget_s=budget)
                 wall, rollouts, best = _gradient_trace(res, args.starts)
                 margin = float(np.asarray(res.margin)[np.argmax(np.asarray(res.value))])
-                first = float(wall[0])
             else:
                 tr = worst_case.random_search(
-                    setup.plant, setup.scene, base, lcfg, settings, budget_s=args.budget, batch=args.batch, seed=seed
+                    setup.plant, setup.scene, base, lcfg, settings, budget_s=budget, batch=args.batch, seed=seed
                 )
-                wall, rollouts, best, margin, first = (
-                    tr.wall_s,
-                    tr.rollouts,
-                    tr.best,
-                    tr.best_margin,
-                    float(tr.wall_s[0]),
-                )
+                wall, rollouts, best, margin = tr.wall_s, tr.rollouts, tr.best, tr.best_margin
+            if args.compile_once and seed == 0:  # the cold call's first result less a warm iteration's cost
+                step = float(np.median(np.diff(wall))) if len(wall) > 1 else 0.0
+                charge[method] = max(float(wall[0]) - step, 0.0)
+            wall = np.asarray(wall) + (charge[method] if warm else 0.0)
+            first = float(wall[0])
             traces = {k: worst_case.compile_count()[k] - traces0[k] for k in traces0}
             within = wall <= args.budget
             row[method] = dict(
@@ -127,7 +135,8 @@ def plot(data: dict, path: str) -> None:
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8, loc="lower right")
     n = len(data["runs"])
-    fig.suptitle(f"Worst calibration inside Theorem 1's set, kinematic plant, oracle estimator: {n} seeds")
+    plant = next((o.split("=", 1)[1] for o in data["args"].get("set", []) if o.startswith("plant.kind=")), "kinematic")
+    fig.suptitle(f"Worst calibration inside Theorem 1's set, {plant} plant, oracle estimator: {n} seeds")
     fig.savefig(path, dpi=120)
     plt.close(fig)
 
@@ -154,7 +163,7 @@ def table(data: dict) -> str:
 
 def ablation(args) -> None:
     """Constraint handling × optimiser at a fixed iteration count (compilation excluded)."""
-    setup, base, lcfg = _setup(args.steps, jnp.float32)
+    setup, base, lcfg = _setup(args.steps, jnp.float32, tuple(args.set))
     print("| constraint | optimizer | median best | feasible candidates | best per seed |")
     print("|---|---|---|---|---|")
     for constraint in ("project", "penalty", "none"):
@@ -191,6 +200,13 @@ def main() -> None:
     p.add_argument("--learning-rate", type=float, default=0.3, dest="learning_rate")
     p.add_argument("--floor", type=float, default=1e-3, help="margin floor of the gradient search")
     p.add_argument("--batch", type=int, default=512, help="random search batch")
+    p.add_argument("--set", action="append", default=[], help="a config override, e.g. plant.kind=mjx_arm (repeatable)")
+    p.add_argument(
+        "--compile-once",
+        action="store_true",
+        dest="compile_once",
+        help="compile each method once (seed 0, cold) and charge that time to every later seed's clock",
+    )
     p.add_argument("--ablation", action="store_true")
     p.add_argument("--iterations", type=int, default=100, help="iterations of the ablation")
     p.add_argument("--out", default=os.path.join(ROOT, "docs", "figures", "worst_case_bench.png"))
