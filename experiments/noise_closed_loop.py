@@ -18,6 +18,12 @@ kinematic plant, float32, early exit. A *variant* is an estimator, a filter gain
   with measured floors (d and θ, factor 1.2, held 3 steps) starting look-and-move
   (:mod:`jvs.dwell`: 32 frames at rest, then 30 steps of the law's translation scaled by the
   secant step, the first 4 with its rotation), which stops on a look's mean; 1000 steps.
+* ``look_levels``: ``jvs reproduce --modern``'s settings (:data:`jvs.paper.MODERN_LOOP`): as
+  ``look`` with a goal image of 1024 frames and looks that grow 32 → 128 → 512 frames as the tool
+  closes in (``dwell_levels`` 3), stopping on a 512-frame look; 6000 steps.
+
+Every start sees the whole target (``paper.trials_for(..., visible_in=scene)``; ``--all-starts``
+keeps the 0.3–0.8 % of draws that do not, which end ``feature_lost`` at step 0).
 
 Prints one row per (σ, variant, set): convergence rate, median steps, final tool errors (median
 / q95, all trials) and the share of trials that stopped converged within 0.3° and 3 mm.
@@ -67,6 +73,7 @@ VARIANTS = {
         dwell_rotation_steps=4,
         max_steps=1000,
     ),
+    "look_levels": dict(paper.MODERN_LOOP),
 }
 
 
@@ -78,6 +85,9 @@ def main(argv=None) -> None:
     p.add_argument("--max-steps", type=int, default=BASE["max_steps"])
     p.add_argument("--block", type=int, default=256)
     p.add_argument("--sets", type=int, nargs="+", default=[1, 2, 3], choices=(1, 2, 3))
+    p.add_argument(
+        "--all-starts", action="store_true", dest="all_starts", help="also starts that cannot see the target"
+    )
     p.add_argument(
         "--set", help="override one setting of every variant, e.g. filter_gain=0.2", action="append", default=[]
     )
@@ -104,7 +114,8 @@ def main(argv=None) -> None:
             for i, ts in enumerate(paper.SETS):
                 if i + 1 not in args.sets:
                     continue
-                trials = paper.trials_for(ts, args.trials, 1000 + i, control.Gains.default(), sigma)
+                visible = None if args.all_starts else scene
+                trials = paper.trials_for(ts, args.trials, 1000 + i, control.Gains.default(), sigma, visible_in=visible)
                 t0 = time.perf_counter()
                 m = sweep.sweep(plant, scene, trials, cfg, block_size=min(args.block, args.trials), progress=False)
                 r, t = m["rot_err_deg"], m["trans_err_mm"]

@@ -328,13 +328,18 @@ def _cmd_sweep(args) -> int:
 def _cmd_reproduce(args) -> int:
     import jax
 
-    from jvs import loop, paper, plotting
+    from jvs import dwell, loop, paper, plotting
 
-    # The paper's section 3 settings first; the user's config and overrides go on top.
-    data = dict(loop=dict(max_steps=args.max_steps), plant=dict(kind=args.plant), output=dict(dir=args.out))
+    # The paper's section 3 settings first (--modern: jvs's method for the loop); the user's
+    # config and overrides go on top.
+    data = dict(loop=dict(max_steps=600), plant=dict(kind=args.plant), output=dict(dir=args.out))
     if args.paper_settings:
         data["loop"].update(samples_per_edge=paper.SAMPLES_PER_EDGE, stop_d_px=paper.STOP_D_PX, stop_theta_deg=180.0)
         data["trial"] = dict(noise_px=paper.NOISE_PX)
+    if args.modern:
+        data["loop"].update(paper.MODERN_LOOP)
+    if args.max_steps is not None:
+        data["loop"]["max_steps"] = args.max_steps
     if args.config:
         data = cfgmod.merge(data, cfgmod.read_yaml(args.config))
     cfg = cfgmod.from_dict(data, list(args.overrides), "reproduce")
@@ -351,12 +356,17 @@ def _cmd_reproduce(args) -> int:
             + f" on the {cfg.plant.kind} plant…",
         )
         # distinct seeds for every (seed, set, size): seed s never reuses another's draws
-        trials = paper.trials_for(ts, ts.n_trials, 100 * cfg.trial.seed + 2 * i, gains, cfg.trial.noise_px)
+        # starts that see the whole target, as a real trial begins (paper.trials_for)
+        trials = paper.trials_for(
+            ts, ts.n_trials, 100 * cfg.trial.seed + 2 * i, gains, cfg.trial.noise_px, visible_in=scene
+        )
         cfgmod.check_reachable(setup, trials)
         small = paper.summarize(run(trials))
         large, arrays = None, None
         if args.trials > 0:
-            trials = paper.trials_for(ts, args.trials, 100 * cfg.trial.seed + 2 * i + 1, gains, cfg.trial.noise_px)
+            trials = paper.trials_for(
+                ts, args.trials, 100 * cfg.trial.seed + 2 * i + 1, gains, cfg.trial.noise_px, visible_in=scene
+            )
             cfgmod.check_reachable(setup, trials)
             res = run(trials)
             large = paper.summarize(res)
@@ -369,15 +379,21 @@ def _cmd_reproduce(args) -> int:
         summary[ts.name] = dict(paper_size=small, large=large)
     table = paper.table(rows)
     figures = plotting.reproduce_figures(per_trial, out) if cfg.output.figures else []
+    if lcfg.dwell_frames > 0:
+        frames = " → ".join(str(k) for k in dwell.level_frames(lcfg.dwell_frames, lcfg.dwell_levels, lcfg.dwell_growth))
+        rule = (
+            f"estimator `{lcfg.estimator}`, a goal image of {lcfg.goal_frames} frames, the noise-aware stop "
+            f"(factor {lcfg.stop_noise_factor}) starting look-and-move with looks of {frames} frames, which "
+            "stops on the last look's mean (`jvs reproduce --modern`, docs/robustness.md)"
+        )
+    else:
+        rule = f"estimator `{lcfg.estimator}`; stop when d(T) < {lcfg.stop_d_px} px (the paper's rule)"
     report = (
         "# The paper's section 3 in simulation\n\n"
         f"Plant `{cfg.plant.kind}`; pixel noise σ = {cfg.trial.noise_px} px on every corner and edge "
-        f"sample; {lcfg.samples_per_edge} samples per edge; stop when d(T) < {lcfg.stop_d_px} px "
-        f"(the paper's rule) or after {lcfg.max_steps} steps of {lcfg.dt} s. Errors at the end "
-        "effector, degrees / millimetres.\n\n"
-        + table
-        + "\n\n"
-        + "".join(f"![]({os.path.basename(f)})\n" for f in figures)
+        f"sample; {lcfg.samples_per_edge} samples per edge; {rule}; at most {lcfg.max_steps} steps of "
+        f"{lcfg.dt} s. Every start sees the whole target. Errors at the end effector, degrees / "
+        "millimetres.\n\n" + table + "\n\n" + "".join(f"![]({os.path.basename(f)})\n" for f in figures)
     )
     _write_common(out, cfg, "reproduce", summary, report)
     print(table)
@@ -398,7 +414,15 @@ def _reproduce_args(p):
     p.add_argument(
         "--trials", type=_non_negative_int, default=1000, help="trials per set for the large-n statistics (0: skip)"
     )
-    p.add_argument("--max-steps", type=_positive(int), default=600, dest="max_steps", help="step limit")
+    p.add_argument(
+        "--modern",
+        action="store_true",
+        help="jvs's method at the paper's task (paper.MODERN_LOOP: vanishing_f, averaged goal image, "
+        "noise-aware stop, look-and-move); the noise stays the paper's unless --no-paper-settings",
+    )
+    p.add_argument(
+        "--max-steps", type=_positive(int), default=None, dest="max_steps", help="step limit (600; 6000 with --modern)"
+    )
     p.add_argument("--out", default="runs/reproduce", help="run folder")
     p.add_argument("--force", action="store_true", help="replace a run folder that holds another run")
 

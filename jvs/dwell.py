@@ -18,6 +18,14 @@ loop switches to a cycle of ``K + m − 1`` steps:
 * **move**: its twist is held for m steps (a step of ``k m dt`` of the way: ``k_ω m dt`` of θ̂,
   which Theorem 1's margin must tolerate as a gain), then the next look begins.
 
+With ``levels`` L > 1 the looks grow as the tool closes in: level j looks for ``K gʲ`` frames
+(g = ``growth``), whose floor is ``g^(−j/2)`` of the first's (as long as the goal image's own
+noise does not dominate, ``LoopConfig.goal_frames``). When a look's mean meets the stop rule of
+its level below the last, the tool does not move (an estimate at the floor is noise) and the next
+look is one level longer; only the last level's rule stops the trial. Short looks bring the tool
+from the per-frame rule's reach (5–25 mm at σ = 0.5 px) to a few mm, long ones finish, so the
+long looks are few (:func:`frames_of`, :func:`next_phase`).
+
 How far a move of the paper's ``v = −k_v d t̂`` goes depends on the direction: d(T) changes by a
 few px per mm of depth and several times that laterally. With ``adapt`` the translation's length
 is set by a secant step on the signed parallax ``s = d · t_target`` (``t_target`` is in the goal
@@ -61,6 +69,7 @@ class Look:
       twist: (6,) the twist held while moving (the law's, from the mean of the last look).
       s_prev: (3,) the signed parallax ``d · t_target`` of the last look's mean (px).
       v_gain: () the multiplier of the law's translation in the moves (:func:`adapt`).
+      level: () int32, the look length's level j (``K gʲ`` frames, :func:`frames_of`).
     """
 
     phase: jax.Array
@@ -70,6 +79,7 @@ class Look:
     twist: jax.Array
     s_prev: jax.Array
     v_gain: jax.Array
+    level: jax.Array
 
     @staticmethod
     def empty(n_corners: int, edge_shape: tuple[int, int], dtype) -> Look:
@@ -81,6 +91,7 @@ class Look:
             twist=jnp.zeros(6, dtype),
             s_prev=jnp.zeros(3, dtype),
             v_gain=jnp.ones((), dtype),
+            level=jnp.int32(0),
         )
 
 
@@ -95,15 +106,28 @@ def add(look: Look, meas: cam.Measurement) -> Look:
     )
 
 
-def mean(look: Look, frames: int) -> cam.Measurement:
-    """The mean of a complete look of ``frames`` frames as one measurement."""
-    return cam.Measurement(look.corners_sum / frames, look.edges_sum / frames, look.valid)
+def mean(look: Look, frames) -> cam.Measurement:
+    """The mean of a complete look of ``frames`` (int or () int array) frames as one measurement."""
+    n = jnp.asarray(frames, look.corners_sum.dtype)
+    return cam.Measurement(look.corners_sum / n, look.edges_sum / n, look.valid)
 
 
-def next_phase(phase: jax.Array, enter: jax.Array, frames: int, move_steps: int) -> jax.Array:
-    """The phase of the next step: :data:`SERVO` until ``enter``, then the look-and-move cycle."""
+def level_frames(frames: int, levels: int, growth: int) -> tuple[int, ...]:
+    """The look length of each level: ``frames · growthʲ`` for j < ``levels``."""
+    return tuple(frames * growth**j for j in range(levels))
+
+
+def frames_of(level: jax.Array, frames: int, levels: int, growth: int) -> jax.Array:
+    """() int32, the look length at ``level`` (:func:`level_frames`)."""
+    return jnp.asarray(level_frames(frames, levels, growth), jnp.int32)[level]
+
+
+def next_phase(phase: jax.Array, enter: jax.Array, frames, move_steps: int, skip_move=False) -> jax.Array:
+    """The phase of the next step: :data:`SERVO` until ``enter``, then the look-and-move cycle of
+    ``frames`` (int or () int array) looks; ``skip_move`` starts the next look at once."""
     cycle = frames + move_steps - 1
-    return jnp.where(phase == SERVO, jnp.where(enter, 0, SERVO), (phase + 1) % cycle).astype(jnp.int32)
+    cycling = jnp.where(skip_move, 0, (phase + 1) % cycle)
+    return jnp.where(phase == SERVO, jnp.where(enter, 0, SERVO), cycling).astype(jnp.int32)
 
 
 def adapt(look: Look, d: jax.Array, t_target: jax.Array, aim: float = 0.8) -> tuple[jax.Array, jax.Array]:

@@ -124,6 +124,12 @@ class LoopConfig:
         (``k_ω · this · dt`` of θ̂ per move); 0 (default): all m. d(T) is a weak measure of the
         translation along the optical axis (a few px per mm), so a move needs more steps for the
         translation than for the rotation.
+      dwell_levels: L ≥ 1 look lengths: level j looks for ``dwell_frames · dwell_growthʲ``
+        frames; a look whose mean meets its level's rule below the last moves nothing and the
+        next look is one level longer; only the last level stops the trial (:mod:`jvs.dwell`).
+        1 (default): every look has ``dwell_frames``.
+      dwell_growth: g, the factor from one level's look length to the next (default 4: each
+        level's floor is half the last's).
       dwell_adapt: (default on) scale each move's translation by a secant step on the looks' signed parallax
         ``d · t_target`` (:func:`jvs.dwell.adapt`): the share of the way a move covers differs
         several-fold between depth and lateral errors.
@@ -155,6 +161,8 @@ class LoopConfig:
     dwell_frames: int = 0
     dwell_move_steps: int = 6
     dwell_rotation_steps: int = 0
+    dwell_levels: int = 1
+    dwell_growth: int = 4
     dwell_adapt: bool = True
     checkpoint: bool = False
     early_exit: bool = False
@@ -191,6 +199,8 @@ class LoopConfig:
                 isinstance(self.dwell_rotation_steps, int) and 0 <= self.dwell_rotation_steps <= self.dwell_move_steps,
                 "an integer in [0, dwell_move_steps]",
             ),
+            ("dwell_levels", isinstance(self.dwell_levels, int) and self.dwell_levels >= 1, "an integer ≥ 1"),
+            ("dwell_growth", isinstance(self.dwell_growth, int) and self.dwell_growth >= 2, "an integer ≥ 2"),
             (
                 "filter_gain",
                 self.dwell_frames == 0 or self.filter_gain == 1,
@@ -290,8 +300,9 @@ class Prepared:
       stop_theta: () the θ threshold of the stop rule (rad).
       stop_d: () the d(T) threshold of the stop rule (px), noise-aware with ``stop_noise_factor``.
       d_floor: () d(T)'s noise floor d₀ (px; see ``LoopConfig.floor_samples``).
-      stop_theta_look, stop_d_look, d_floor_look: the same for the mean of a look
-        (``LoopConfig.dwell_frames`` frames at rest).
+      stop_theta_look, stop_d_look, d_floor_look: (L,) the same for the mean of a look at each
+        of the ``LoopConfig.dwell_levels`` levels (``dwell_frames · dwell_growthʲ`` frames at
+        rest; (1,) the per-frame values without look-and-move).
     """
 
     mount: lie.Pose
@@ -348,11 +359,16 @@ def prepare(scene: Scene, trial: Trial, cfg: LoopConfig) -> Prepared:
 
     if cfg.goal_frames == 1:
         goal_meas = goal_frame(key_goal)
-    else:  # the mean of frames at rest (goal_frames)
-        frames = jax.vmap(goal_frame)(jax.random.split(key_goal, cfg.goal_frames))
-        goal_meas = cam.Measurement(
-            jnp.mean(frames.corners, axis=0), jnp.mean(frames.edge_samples, axis=0), jnp.all(frames.valid)
-        )
+    else:  # the mean of frames at rest (goal_frames), summed one frame at a time (memory O(1))
+
+        def add_frame(acc, key):
+            frame = goal_frame(key)
+            return (acc[0] + frame.corners, acc[1] + frame.edge_samples, acc[2] & frame.valid), None
+
+        shape = jax.eval_shape(goal_frame, key_goal)
+        zero = (jnp.zeros_like(shape.corners), jnp.zeros_like(shape.edge_samples), jnp.array(True))
+        (corners, edges, valid), _ = jax.lax.scan(add_frame, zero, jax.random.split(key_goal, cfg.goal_frames))
+        goal_meas = cam.Measurement(corners / cfg.goal_frames, edges / cfg.goal_frames, valid)
     ctx = epipolar.make_context(trial.calibration.a_est, goal_meas, scene.target.lines_by_direction)
     stop_theta = jnp.deg2rad(jnp.asarray(cfg.stop_theta_deg, dtype))
 
@@ -366,7 +382,11 @@ def prepare(scene: Scene, trial: Trial, cfg: LoopConfig) -> Prepared:
         return stop_th, stop_d, d_floor
 
     stop_theta, stop_d, d_floor = thresholds(1)
-    look = thresholds(cfg.dwell_frames) if cfg.dwell_frames > 0 else (stop_theta, stop_d, d_floor)
+    if cfg.dwell_frames > 0:  # per look level (dwell.level_frames)
+        levels = [thresholds(k) for k in dwell.level_frames(cfg.dwell_frames, cfg.dwell_levels, cfg.dwell_growth)]
+        look = tuple(jnp.stack([jnp.asarray(x, dtype) for x in xs]) for xs in zip(*levels))
+    else:
+        look = tuple(jnp.asarray(x, dtype)[None] for x in (stop_theta, stop_d, d_floor))
     return Prepared(
         mount=cam.mount_pose(trial.calibration),
         goal_tool=goal_tool_pose(scene, trial.calibration),
@@ -447,11 +467,13 @@ def step(plant: Plant, scene: Scene, trial: Trial, cfg: LoopConfig, prep: Prepar
         )
     # look-and-move (dwell_frames > 0): at rest, frames are summed and their mean estimated once
     endgame = cfg.dwell_frames > 0
+    level = state.look.level
+    frames = dwell.frames_of(level, cfg.dwell_frames, cfg.dwell_levels, cfg.dwell_growth) if endgame else 1
     look = dwell.add(state.look, meas) if endgame else state.look
-    evaluating = endgame & (state.look.phase == cfg.dwell_frames - 1)
+    evaluating = endgame & (state.look.phase == frames - 1)
     looking = endgame & (state.look.phase != dwell.SERVO)
     if endgame:
-        meas_used = jax.tree.map(lambda m, c: jnp.where(evaluating, m, c), dwell.mean(look, cfg.dwell_frames), meas)
+        meas_used = jax.tree.map(lambda m, c: jnp.where(evaluating, m, c), dwell.mean(look, frames), meas)
     else:
         meas_used = meas
     memory = state.memory
@@ -462,7 +484,7 @@ def step(plant: Plant, scene: Scene, trial: Trial, cfg: LoopConfig, prep: Prepar
                 predicted = filtering.predict(memory, state.twist, cfg.dt, ctx)
                 est, memory = filtering.fuse(predicted, est, cfg.filter_gain, ctx, meas)
         if cfg.debias_d:  # d(T) with its noise floor removed (in quadrature)
-            excess = est.d**2 - jnp.where(evaluating, prep.d_floor_look, prep.d_floor) ** 2
+            excess = est.d**2 - jnp.where(evaluating, prep.d_floor_look[level], prep.d_floor) ** 2
             pos = excess > 0
             est = dataclasses.replace(est, d=jnp.where(pos, jnp.sqrt(jnp.where(pos, excess, 1.0)), 0.0))
     else:
@@ -474,30 +496,35 @@ def step(plant: Plant, scene: Scene, trial: Trial, cfg: LoopConfig, prep: Prepar
 
     dtype = prep.samples.dtype
     thresholds = control.StopThresholds(
-        jnp.where(evaluating, prep.stop_d_look, prep.stop_d),
-        jnp.where(evaluating, prep.stop_theta_look, prep.stop_theta),
+        jnp.where(evaluating, prep.stop_d_look[level], prep.stop_d),
+        jnp.where(evaluating, prep.stop_theta_look[level], prep.stop_theta),
         jnp.asarray(cfg.stop_feature_px, dtype),
     )
     rule, residual = law.stop(trial.gains, ctx, meas_used, est, thresholds)  # the law's own rule
     held = jnp.where(rule & ~looking, state.held + 1, 0).astype(jnp.int32)
     converged = held >= cfg.stop_hold
     if endgame:  # the per-frame rule starts the endgame; only a look's mean may stop the trial
+        last_level = level == cfg.dwell_levels - 1
+        advance = evaluating & rule & ~last_level  # no move: the next look one level longer
         if cfg.dwell_adapt and law.needs_estimate:
             v_gain, s_now = dwell.adapt(state.look, est.d, est.t_target)
             twist = jnp.concatenate([twist[:3], jnp.where(evaluating, v_gain, 1.0) * twist[3:]])
             look = dataclasses.replace(
                 look,
-                v_gain=jnp.where(evaluating, v_gain, look.v_gain),
-                s_prev=jnp.where(evaluating, s_now, look.s_prev),
+                v_gain=jnp.where(evaluating & ~advance, v_gain, look.v_gain),
+                # after a level change the next secant has no move to compare with
+                s_prev=jnp.where(advance, 0.0, jnp.where(evaluating, s_now, look.s_prev)),
             )
+        twist = jnp.where(advance, 0.0, twist)
         look = dataclasses.replace(
             look,
-            phase=dwell.next_phase(state.look.phase, converged, cfg.dwell_frames, cfg.dwell_move_steps),
+            phase=dwell.next_phase(state.look.phase, converged, frames, cfg.dwell_move_steps, skip_move=advance),
             twist=jnp.where(evaluating, twist, state.look.twist),
+            level=level + advance.astype(jnp.int32),
         )
-        converged = evaluating & rule
+        converged = evaluating & rule & last_level
         # at rest while looking; the held twist while moving, its rotation for the first steps
-        move_step = state.look.phase - (cfg.dwell_frames - 1)  # 0 on the look's last frame
+        move_step = state.look.phase - (frames - 1)  # 0 on the look's last frame
         rotating = move_step < (cfg.dwell_rotation_steps or cfg.dwell_move_steps)
         held_twist = jnp.where(evaluating, twist, state.look.twist)
         held_twist = jnp.concatenate([jnp.where(rotating, held_twist[:3], 0.0), held_twist[3:]])
@@ -553,6 +580,7 @@ def step(plant: Plant, scene: Scene, trial: Trial, cfg: LoopConfig, prep: Prepar
             lyapunov=lyap_now,
             active=~done,
             look_phase=state.look.phase,
+            look_level=state.look.level,
         )
     return new_state, out
 

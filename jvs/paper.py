@@ -33,6 +33,28 @@ SAMPLES_PER_EDGE = 32
 #: NOISE_PX and SAMPLES_PER_EDGE (8 px, docs/estimation.md), so that the rule fires.
 STOP_D_PX = 15.0
 
+#: The loop settings of ``jvs reproduce --modern``: jvs's best method at the paper's task under
+#: pixel noise (issue 12, docs/robustness.md). ``vanishing_f`` (H∞ constrained by F), a goal image
+#: averaged over 1024 frames at rest, the noise-aware rule with measured floors (d(T) and θ̂,
+#: factor 1.2, held 3 frames) starting look-and-move with looks of 32, 128 and 512 frames
+#: (:mod:`jvs.dwell`), which stops on a 512-frame look's mean; up to 6000 steps (4 min at 40 ms).
+MODERN_LOOP = dict(
+    estimator="vanishing_f",
+    samples_per_edge=8,
+    stop_d_px=1.0,
+    stop_theta_deg=0.02,
+    stop_noise_factor=1.2,
+    floor_samples=16,
+    stop_hold=3,
+    goal_frames=1024,
+    dwell_frames=32,
+    dwell_levels=3,
+    dwell_growth=4,
+    dwell_move_steps=30,
+    dwell_rotation_steps=4,
+    max_steps=6000,
+)
+
 A_SET1 = ((100.0, 0.0, 220.0), (0.0, 100.0, 340.0), (0.0, 0.0, 1.0))
 A_SET3 = ((200.0, 0.0, 320.0), (0.0, 200.0, 240.0), (0.0, 0.0, 1.0))
 #: ~30° about an axis in the image plane, 10 cm sideways (set 2).
@@ -82,29 +104,66 @@ def start_displacements(key, n: int, rot_deg=(3.0, 10.0), trans_mm=(20.0, 60.0),
     return lie.Pose(jax.vmap(lie.so3_exp)(angle * axis), dist * direction)
 
 
-def trials_for(ts: TrialSet, n: int, seed: int, gains: control.Gains, noise_px: float, dtype=jnp.float32) -> loop.Trial:
-    """``n`` trials of set ``ts``: fixed calibration, random starts, per-trial noise keys."""
+def trials_for(
+    ts: TrialSet,
+    n: int,
+    seed: int,
+    gains: control.Gains,
+    noise_px: float,
+    dtype=jnp.float32,
+    visible_in: loop.Scene | None = None,
+) -> loop.Trial:
+    """``n`` trials of set ``ts``: fixed calibration, random starts, per-trial noise keys.
+
+    With ``visible_in`` a scene, only starts from which its true camera sees every corner of the
+    target are kept (the first ``n`` of ``2n + 16`` draws), as a real trial starts with the target
+    in view: 0.3–0.8 % of the paper's 3–10° / 20–60 mm displacements put a corner outside the
+    640 × 480 image, and such a trial ends ``feature_lost`` before its first step. None (default):
+    every draw, visible or not.
+    """
     cam.check_intrinsics(ts.a_est, "a_est")
     key = jax.random.PRNGKey(seed)
     k_start, k_noise = jax.random.split(key)
-    start = start_displacements(k_start, n, dtype=dtype)
 
-    def rep(x):
+    def rep(x, m=n):
         x = jnp.asarray(x, dtype)
-        return jnp.broadcast_to(x, (n,) + x.shape)
+        return jnp.broadcast_to(x, (m,) + x.shape)
 
-    calib = cam.Calibration(
-        a_est=rep(ts.a_est),
-        r_tilde=rep(lie.so3_exp(jnp.deg2rad(jnp.asarray(ts.r_tilde_rotvec_deg, dtype)))),
-        t_tilde=rep(ts.t_tilde_m),
-    )
+    def calibration(m):
+        return cam.Calibration(
+            a_est=rep(ts.a_est, m),
+            r_tilde=rep(lie.so3_exp(jnp.deg2rad(jnp.asarray(ts.r_tilde_rotvec_deg, dtype))), m),
+            t_tilde=rep(ts.t_tilde_m, m),
+        )
+
+    if visible_in is None:
+        start = start_displacements(k_start, n, dtype=dtype)
+    else:
+        m = 2 * n + 16
+        drawn = start_displacements(k_start, m, dtype=dtype)
+        seen = np.flatnonzero(
+            np.asarray(jax.vmap(lambda c, s: start_is_visible(visible_in, c, s))(calibration(m), drawn))
+        )
+        if seen.size < n:
+            raise ValueError(f"only {seen.size} of {m} starts of set {ts.name!r} see the whole target; need n={n}")
+        start = jax.tree.map(lambda x: x[seen[:n]], drawn)
     return loop.Trial(
-        calibration=calib,
+        calibration=calibration(n),
         start=start,
         noise_px=rep(noise_px),
         key=jax.random.split(k_noise, n),
         gains=jax.tree.map(rep, gains),
     )
+
+
+def start_is_visible(scene: loop.Scene, calibration: cam.Calibration, start: lie.Pose) -> jax.Array:
+    """() bool: the true camera at the tool displacement ``start`` (goal tool frame) sees every
+    corner of ``scene.target`` in front of it and inside the image (then its straight edges
+    are inside too). Single example."""
+    tool = loop.goal_tool_pose(scene, calibration).compose(start)
+    camera_pose = tool.compose(cam.mount_pose(calibration))
+    _, valid = cam.project(scene.camera, camera_pose.inverse().apply(scene.target.corners))
+    return jnp.all(valid)
 
 
 def summarize(result: loop.Result) -> dict:

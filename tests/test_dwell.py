@@ -109,9 +109,63 @@ def test_only_a_looks_mean_stops_the_trial(noisy_run):
 def test_a_looks_thresholds_are_those_of_a_mean(noisy_run):
     _, prep = noisy_run
     # K frames against a 4-frame goal: σ√(1/K + 1/4) against σ√(1 + 1/4) for a single frame
-    ratio = np.asarray(prep.d_floor_look / prep.d_floor)
+    ratio = np.asarray(prep.d_floor_look[..., 0] / prep.d_floor)
     np.testing.assert_allclose(ratio, np.sqrt((1 / K + 1 / 4) / (1 + 1 / 4)), rtol=0.35)
-    assert np.all(np.asarray(prep.stop_d_look) < np.asarray(prep.stop_d))
+    assert np.all(np.asarray(prep.stop_d_look[..., 0]) < np.asarray(prep.stop_d))
+
+
+CFG_LEVELS = dataclasses.replace(CFG, dwell_levels=2, dwell_growth=2, max_steps=260)
+
+
+@pytest.fixture(scope="module")
+def levels_run(scene64, plant):
+    """The same two trials with looks of K, then 2K frames (one compile)."""
+    trials = paper.trials_for(paper.SETS[2], 2, 7, control.Gains.default(jnp.float64), 0.3, dtype=jnp.float64)
+
+    @jax.jit
+    def run(trials):
+        prep = jax.vmap(lambda t: loop.prepare(scene64, t, CFG_LEVELS))(trials)
+        return loop.run_batch(plant, scene64, trials, CFG_LEVELS), prep
+
+    return run(trials)
+
+
+def test_a_look_that_meets_its_levels_rule_is_followed_by_a_longer_look_not_a_move(levels_run):
+    result, prep = levels_run
+    traj = jax.tree.map(np.asarray, result.trajectory)
+    converged = np.asarray(result.outcome) == Outcome.CONVERGED
+    assert converged.all()
+    for b in range(2):
+        level, phase, twist = traj["look_level"][b], traj["look_phase"][b], traj["twist"][b]
+        last = int(result.steps[b])
+        assert np.all(np.diff(level[: last + 1]) >= 0) and level[0] == 0
+        ups = np.flatnonzero(np.diff(level[: last + 1]) == 1)
+        assert len(ups) == 1  # two levels: one change
+        i = ups[0]
+        assert phase[i] == K - 1 and np.all(twist[i] == 0) and phase[i + 1] == 0  # the look ended, no move
+        assert phase[i + 1 : i + 2 * K + 1].tolist() == list(range(2 * K))  # the next look is 2K frames
+        # the trial stops only on a look of the last level
+        assert level[last] == 1 and phase[last] == 2 * K - 1
+    # a 2K-frame look's floor against a K-frame look's (4-frame goal image)
+    ratio = np.asarray(prep.d_floor_look[:, 1] / prep.d_floor_look[:, 0])
+    np.testing.assert_allclose(ratio, np.sqrt((1 / (2 * K) + 1 / 4) / (1 / K + 1 / 4)), rtol=0.05)
+
+
+def test_starts_drawn_visible_see_the_target_and_the_others_end_at_step_0(scene64, plant):
+    ts, gains = paper.SETS[0], control.Gains.default(jnp.float64)
+    everything = paper.trials_for(ts, 600, 1000, gains, 0.0, dtype=jnp.float64)
+    seen = np.asarray(
+        jax.vmap(lambda c, s: paper.start_is_visible(scene64, c, s))(everything.calibration, everything.start)
+    )
+    assert 0 < (~seen).sum() < 30  # a few of the paper's displacements lose a corner
+    # those end feature_lost before their first step; visible ones do not
+    pick = np.concatenate([np.flatnonzero(~seen)[:2], np.flatnonzero(seen)[:2]])
+    few = jax.tree.map(lambda x: x[pick], everything)
+    res = loop.run_batch(plant, scene64, few, loop.LoopConfig(max_steps=1))
+    assert np.asarray(res.outcome)[:2].tolist() == [Outcome.FEATURE_LOST] * 2 and np.all(np.asarray(res.steps)[:2] == 0)
+    assert np.all(np.asarray(res.outcome)[2:] != Outcome.FEATURE_LOST)
+    visible = paper.trials_for(ts, 600, 1000, gains, 0.0, dtype=jnp.float64, visible_in=scene64)
+    assert np.all(jax.vmap(lambda c, s: paper.start_is_visible(scene64, c, s))(visible.calibration, visible.start))
 
 
 def test_goal_frames_average_the_goal_image(scene64):
@@ -132,6 +186,8 @@ def test_goal_frames_average_the_goal_image(scene64):
         (dict(dwell_move_steps=3, dwell_rotation_steps=4), "dwell_rotation_steps"),
         (dict(goal_frames=0), "goal_frames"),
         (dict(dwell_frames=-1), "dwell_frames"),
+        (dict(dwell_levels=0), "dwell_levels"),
+        (dict(dwell_growth=1), "dwell_growth"),
     ],
 )
 def test_bad_settings_name_the_field(fields, name):
