@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 import yaml
 
-from jvs import cli
+from jvs import cli, paper
 from jvs import config as cfgmod
 
 CONFIGS = sorted(glob.glob(os.path.join(os.path.dirname(__file__), "..", "configs", "*.yaml")))
@@ -188,6 +188,17 @@ def test_cli_reproduce(tmp_path):
         assert fragment in report
     summary = json.loads((out / "summary.json").read_text())
     assert [v["paper_size"]["n"] for v in summary.values()] == [5, 6, 6]
+
+
+def test_cli_reproduce_modern_runs_the_modern_loop_on_the_papers_noise(tmp_path):
+    out = tmp_path / "modern"
+    args = ["reproduce", "--modern", "--plant", "kinematic", "--trials", "0", "--max-steps", "30", "--out", str(out)]
+    assert cli.main(args) == 0
+    recorded = yaml.safe_load((out / "config.yaml").read_text())
+    for key, value in paper.MODERN_LOOP.items():  # every modern setting, the step limit given on top
+        assert recorded["loop"][key] == (30 if key == "max_steps" else value), key
+    assert recorded["trial"]["noise_px"] == paper.NOISE_PX
+    assert "looks of 32 → 128 → 512 frames" in (out / "report.md").read_text()
 
 
 def test_every_command_has_help(capsys):
