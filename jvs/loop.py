@@ -370,11 +370,11 @@ def prepare(scene: Scene, trial: Trial, cfg: LoopConfig) -> Prepared:
         (corners, edges, valid), _ = jax.lax.scan(add_frame, zero, jax.random.split(key_goal, cfg.goal_frames))
         goal_meas = cam.Measurement(corners / cfg.goal_frames, edges / cfg.goal_frames, valid)
     ctx = epipolar.make_context(trial.calibration.a_est, goal_meas, scene.target.lines_by_direction)
-    stop_theta = jnp.deg2rad(jnp.asarray(cfg.stop_theta_deg, dtype))
+    theta_rule = jnp.deg2rad(jnp.asarray(cfg.stop_theta_deg, dtype))  # the configured θ threshold
 
     def thresholds(frames: int):
         d_floor, theta_floor = noise_floor(scene, trial, cfg, ctx, frames)
-        stop_d, stop_th = jnp.asarray(cfg.stop_d_px, dtype), stop_theta
+        stop_d, stop_th = jnp.asarray(cfg.stop_d_px, dtype), theta_rule
         if cfg.stop_noise_factor > 0:
             stop_d = jnp.maximum(stop_d, cfg.stop_noise_factor * d_floor)
             if cfg.floor_samples > 0:  # θ̂'s threshold from its measured floor too

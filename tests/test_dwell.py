@@ -151,6 +151,22 @@ def test_a_look_that_meets_its_levels_rule_is_followed_by_a_longer_look_not_a_mo
     np.testing.assert_allclose(ratio, np.sqrt((1 / (2 * K) + 1 / 4) / (1 / K + 1 / 4)), rtol=0.05)
 
 
+def test_each_levels_thresholds_come_from_its_own_floor(levels_run, scene64):
+    _, prep = levels_run
+    trials = paper.trials_for(paper.SETS[2], 2, 7, control.Gains.default(jnp.float64), 0.3, dtype=jnp.float64)
+    k = CFG_LEVELS.stop_noise_factor
+    for b in range(2):
+        trial, ctx = jax.tree.map(lambda x: x[b], (trials, prep.ctx))
+        for j, frames in enumerate(dwell.level_frames(K, 2, 2)):
+            d0, theta0 = loop.noise_floor(scene64, trial, CFG_LEVELS, ctx, frames)
+            theta_rule = np.deg2rad(CFG_LEVELS.stop_theta_deg)
+            assert float(prep.stop_theta_look[b, j]) == pytest.approx(max(theta_rule, k * float(theta0)))
+            assert float(prep.stop_d_look[b, j]) == pytest.approx(max(CFG_LEVELS.stop_d_px, k * float(d0)))
+    # longer looks, lower thresholds, below the per-frame ones (θ included: not the per-frame θ)
+    assert np.all(np.asarray(prep.stop_theta_look[:, 1]) < np.asarray(prep.stop_theta_look[:, 0]))
+    assert np.all(np.asarray(prep.stop_theta_look[:, 0]) < np.asarray(prep.stop_theta))
+
+
 def test_starts_drawn_visible_see_the_target_and_the_others_end_at_step_0(scene64, plant):
     ts, gains = paper.SETS[0], control.Gains.default(jnp.float64)
     everything = paper.trials_for(ts, 600, 1000, gains, 0.0, dtype=jnp.float64)
