@@ -12,8 +12,8 @@ loop:
   estimator: vanishing_f
   samples_per_edge: 8
   stop_d_px: 1.0
-  stop_theta_deg: 0.02
-  stop_noise_factor: 1.2
+  stop_theta_deg: 0.1
+  stop_noise_factor: 1.4
   floor_samples: 16
   stop_hold: 3
   goal_frames: 1024
@@ -22,6 +22,6 @@ loop:
   dwell_growth: 4
   dwell_move_steps: 30
   dwell_rotation_steps: 4
-  max_steps: 6000
+  max_steps: 10000
 output:
   dir: runs/run_noisy_modern

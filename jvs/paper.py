@@ -36,14 +36,15 @@ STOP_D_PX = 15.0
 #: The loop settings of ``jvs reproduce --modern``: jvs's best method at the paper's task under
 #: pixel noise (issue 12, docs/robustness.md). ``vanishing_f`` (H∞ constrained by F), a goal image
 #: averaged over 1024 frames at rest, the noise-aware rule with measured floors (d(T) and θ̂,
-#: factor 1.2, held 3 frames) starting look-and-move with looks of 32, 128 and 512 frames
-#: (:mod:`jvs.dwell`), which stops on a 512-frame look's mean; up to 6000 steps (4 min at 40 ms).
+#: factor 1.4, held 3 frames; θ̂ below 0.1° at least) starting look-and-move with looks of 32, 128
+#: and 512 frames (:mod:`jvs.dwell`), which stops on a 512-frame look's mean; up to 10000 steps
+#: (6.7 min at 40 ms; the median trial takes about 2200).
 MODERN_LOOP = dict(
     estimator="vanishing_f",
     samples_per_edge=8,
     stop_d_px=1.0,
-    stop_theta_deg=0.02,
-    stop_noise_factor=1.2,
+    stop_theta_deg=0.1,
+    stop_noise_factor=1.4,
     floor_samples=16,
     stop_hold=3,
     goal_frames=1024,
@@ -52,7 +53,7 @@ MODERN_LOOP = dict(
     dwell_growth=4,
     dwell_move_steps=30,
     dwell_rotation_steps=4,
-    max_steps=6000,
+    max_steps=10000,
 )
 
 A_SET1 = ((100.0, 0.0, 220.0), (0.0, 100.0, 340.0), (0.0, 0.0, 1.0))
