@@ -156,7 +156,7 @@ def test_each_levels_thresholds_come_from_its_own_floor(levels_run, scene64):
     trials = paper.trials_for(paper.SETS[2], 2, 7, control.Gains.default(jnp.float64), 0.3, dtype=jnp.float64)
     k = CFG_LEVELS.stop_noise_factor
     for b in range(2):
-        trial, ctx = jax.tree.map(lambda x: x[b], (trials, prep.ctx))
+        trial, ctx = jax.tree.map(lambda x, b=b: x[b], (trials, prep.ctx))
         for j, frames in enumerate(dwell.level_frames(K, 2, 2)):
             d0, theta0 = loop.noise_floor(scene64, trial, CFG_LEVELS, ctx, frames)
             theta_rule = np.deg2rad(CFG_LEVELS.stop_theta_deg)
