@@ -117,6 +117,7 @@ def plot(data: dict, path: str) -> None:
     import matplotlib.pyplot as plt
 
     budget = data["args"]["budget"]
+    horizon = data["args"]["steps"] * 0.04  # configs/worst_case.yaml's dt
     fig, axes = plt.subplots(1, 2, figsize=(11, 4.2), layout="constrained")
     colors = dict(gradient="tab:red", random="tab:blue")
     labels = dict(gradient="gradient (projected ascent)", random="random, margin in (0, 0.02)")
@@ -131,7 +132,7 @@ def plot(data: dict, path: str) -> None:
     axes[1].set_xlabel("rollouts (gradient: value-and-gradient rollouts)")
     axes[1].set_xscale("log")
     for ax in axes:
-        ax.set_ylabel("best objective: tool error after 2 s (° + mm)")
+        ax.set_ylabel(f"best objective: tool error after {horizon:g} s (° + mm)")
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8, loc="lower right")
     n = len(data["runs"])
@@ -207,6 +208,7 @@ def main() -> None:
         dest="compile_once",
         help="compile each method once (seed 0, cold) and charge that time to every later seed's clock",
     )
+    p.add_argument("--replot", action="store_true", help="redraw the figure and table of --json")
     p.add_argument("--ablation", action="store_true")
     p.add_argument("--iterations", type=int, default=100, help="iterations of the ablation")
     p.add_argument("--out", default=os.path.join(ROOT, "docs", "figures", "worst_case_bench.png"))
@@ -217,10 +219,14 @@ def main() -> None:
         ablation(args)
         return
     t0 = time.perf_counter()
-    data = bench(args)
-    os.makedirs(os.path.dirname(args.json), exist_ok=True)
-    with open(args.json, "w") as f:
-        json.dump(data, f)
+    if args.replot:  # redraw a saved run
+        with open(args.json) as f:
+            data = json.load(f)
+    else:
+        data = bench(args)
+        os.makedirs(os.path.dirname(args.json), exist_ok=True)
+        with open(args.json, "w") as f:
+            json.dump(data, f)
     plot(data, args.out)
     print(table(data))
     print(f"wrote {args.out}, {args.json} ({time.perf_counter() - t0:.0f} s)")
