@@ -325,13 +325,11 @@ def _cmd_sweep(args) -> int:
 # --------------------------------------------------------------------------- reproduce
 
 
-def _cmd_reproduce(args) -> int:
-    import jax
+def _reproduce_config(args) -> cfgmod.Config:
+    """The config of ``jvs reproduce``: the paper's section 3 settings first (``--modern``: jvs's
+    method for the loop), the user's config and overrides on top."""
+    from jvs import paper
 
-    from jvs import dwell, loop, paper, plotting
-
-    # The paper's section 3 settings first (--modern: jvs's method for the loop); the user's
-    # config and overrides go on top.
     data = dict(loop=dict(max_steps=600), plant=dict(kind=args.plant), output=dict(dir=args.out))
     if args.paper_settings:
         data["loop"].update(samples_per_edge=paper.SAMPLES_PER_EDGE, stop_d_px=paper.STOP_D_PX, stop_theta_deg=180.0)
@@ -342,7 +340,15 @@ def _cmd_reproduce(args) -> int:
         data["loop"]["max_steps"] = args.max_steps
     if args.config:
         data = cfgmod.merge(data, cfgmod.read_yaml(args.config))
-    cfg = cfgmod.from_dict(data, list(args.overrides), "reproduce")
+    return cfgmod.from_dict(data, list(args.overrides), "reproduce")
+
+
+def _cmd_reproduce(args) -> int:
+    import jax
+
+    from jvs import dwell, loop, paper, plotting
+
+    cfg = _reproduce_config(args)
     out = _prepare_out(cfg, "reproduce", args.force)
     setup = cfgmod.build(cfg)
     plant, scene, gains, lcfg = setup.plant, setup.scene, setup.gains, setup.loop

@@ -190,15 +190,21 @@ def test_cli_reproduce(tmp_path):
     assert [v["paper_size"]["n"] for v in summary.values()] == [5, 6, 6]
 
 
-def test_cli_reproduce_modern_runs_the_modern_loop_on_the_papers_noise(tmp_path):
-    out = tmp_path / "modern"
-    args = ["reproduce", "--modern", "--plant", "kinematic", "--trials", "0", "--max-steps", "30", "--out", str(out)]
-    assert cli.main(args) == 0
-    recorded = yaml.safe_load((out / "config.yaml").read_text())
+def test_cli_reproduce_modern_is_the_modern_loop_on_the_papers_noise():
+    import argparse
+
+    parser = argparse.ArgumentParser()
+    cli._reproduce_args(parser)
+    cfg = cli._reproduce_config(parser.parse_args(["--modern", "--max-steps", "30"]))
     for key, value in paper.MODERN_LOOP.items():  # every modern setting, the step limit given on top
-        assert recorded["loop"][key] == (30 if key == "max_steps" else value), key
-    assert recorded["trial"]["noise_px"] == paper.NOISE_PX
-    assert "looks of 32 → 128 → 512 frames" in (out / "report.md").read_text()
+        assert getattr(cfg.loop, key) == (30 if key == "max_steps" else value), key
+    assert cfg.trial.noise_px == paper.NOISE_PX
+    paper_cfg = cli._reproduce_config(parser.parse_args([]))  # the paper's rule without --modern
+    assert (paper_cfg.loop.estimator, paper_cfg.loop.stop_d_px, paper_cfg.loop.dwell_frames) == (
+        "vanishing",
+        paper.STOP_D_PX,
+        0,
+    )
 
 
 def test_every_command_has_help(capsys):

@@ -177,7 +177,7 @@ def test_starts_drawn_visible_see_the_target_and_the_others_end_at_step_0(scene6
     # those end feature_lost before their first step; visible ones do not
     pick = np.concatenate([np.flatnonzero(~seen)[:2], np.flatnonzero(seen)[:2]])
     few = jax.tree.map(lambda x: x[pick], everything)
-    res = loop.run_batch(plant, scene64, few, loop.LoopConfig(max_steps=1))
+    res = loop.run_batch(plant, scene64, few, loop.LoopConfig(max_steps=1, estimator="oracle"))  # cheap to compile
     assert np.asarray(res.outcome)[:2].tolist() == [Outcome.FEATURE_LOST] * 2 and np.all(np.asarray(res.steps)[:2] == 0)
     assert np.all(np.asarray(res.outcome)[2:] != Outcome.FEATURE_LOST)
     visible = paper.trials_for(ts, 600, 1000, gains, 0.0, dtype=jnp.float64, visible_in=scene64)
