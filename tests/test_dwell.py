@@ -15,10 +15,10 @@ from jvs import camera as cam
 from jvs import control, dwell, loop, paper
 from jvs.outcomes import Outcome
 
-K, M, M_ROT = 6, 5, 2  # frames per look, steps per move, of which rotating
+K, M, M_ROT = 6, 5, 2  # frames per first-level look (then 2K), steps per move, of which rotating
 CFG = loop.LoopConfig(
     estimator="vanishing",
-    max_steps=220,
+    max_steps=260,
     stop_d_px=1.0,
     stop_noise_factor=2.0,
     floor_samples=8,
@@ -27,6 +27,8 @@ CFG = loop.LoopConfig(
     dwell_move_steps=M,
     dwell_rotation_steps=M_ROT,
     goal_frames=4,
+    dwell_levels=2,
+    dwell_growth=2,
     keep_trajectory=True,
 )
 
@@ -62,7 +64,8 @@ def test_look_sums_restart_at_each_look_and_average_exactly():
 
 @pytest.fixture(scope="module")
 def noisy_run(scene64, plant):
-    """Two noisy trials with look-and-move, and their per-trial constants (one compile)."""
+    """Two noisy trials with look-and-move in looks of K, then 2K frames, and their per-trial
+    constants (one compile for every trajectory test here)."""
     trials = paper.trials_for(paper.SETS[2], 2, 7, control.Gains.default(jnp.float64), 0.3, dtype=jnp.float64)
 
     @jax.jit
@@ -79,18 +82,18 @@ def test_at_rest_while_looking_and_the_move_holds_the_looks_twist(noisy_run):
     seen_look = False
     for b in range(2):
         phase, twist, active = traj["look_phase"][b], traj["twist"][b], traj["active"][b]
-        trans, rot = traj["tool_trans"][b], traj["tool_rot"][b]
+        trans, rot, level = traj["tool_trans"][b], traj["tool_rot"][b], traj["look_level"][b]
         for i in np.flatnonzero(active & (phase >= 0)):
             seen_look = True
-            p = phase[i]
-            if p < K - 1:  # looking: zero twist, the next frame at the same pose
+            p, frames = phase[i], K * 2 ** level[i]  # looks of K, then 2K frames
+            if p < frames - 1:  # looking: zero twist, the next frame at the same pose
                 assert np.all(twist[i] == 0), (b, i, p)
                 np.testing.assert_array_equal(trans[i + 1], trans[i])
                 np.testing.assert_array_equal(rot[i + 1], rot[i])
             else:  # moving: the twist of the look's last frame, its rotation for M_ROT steps only
-                first = i - (p - (K - 1))
+                first = i - (p - (frames - 1))
                 held = twist[first]
-                expect = np.concatenate([held[:3] if p - (K - 1) < M_ROT else np.zeros(3), held[3:]])
+                expect = np.concatenate([held[:3] if p - (frames - 1) < M_ROT else np.zeros(3), held[3:]])
                 np.testing.assert_array_equal(twist[i], expect)
     assert seen_look  # the per-frame rule started the endgame in these trials
 
@@ -102,7 +105,7 @@ def test_only_a_looks_mean_stops_the_trial(noisy_run):
     assert converged.any()
     for b in np.flatnonzero(converged):
         last = int(result.steps[b])  # the step on which the rule held (the trial's last, not moved)
-        assert traj["look_phase"][b][last] == K - 1
+        assert traj["look_phase"][b][last] == 2 * K - 1  # the end of a last-level look
         assert traj["active"][b][last] and not traj["active"][b][last + 1 :].any()
 
 
@@ -114,24 +117,8 @@ def test_a_looks_thresholds_are_those_of_a_mean(noisy_run):
     assert np.all(np.asarray(prep.stop_d_look[..., 0]) < np.asarray(prep.stop_d))
 
 
-CFG_LEVELS = dataclasses.replace(CFG, dwell_levels=2, dwell_growth=2, max_steps=260)
-
-
-@pytest.fixture(scope="module")
-def levels_run(scene64, plant):
-    """The same two trials with looks of K, then 2K frames (one compile)."""
-    trials = paper.trials_for(paper.SETS[2], 2, 7, control.Gains.default(jnp.float64), 0.3, dtype=jnp.float64)
-
-    @jax.jit
-    def run(trials):
-        prep = jax.vmap(lambda t: loop.prepare(scene64, t, CFG_LEVELS))(trials)
-        return loop.run_batch(plant, scene64, trials, CFG_LEVELS), prep
-
-    return run(trials)
-
-
-def test_a_look_that_meets_its_levels_rule_is_followed_by_a_longer_look_not_a_move(levels_run):
-    result, prep = levels_run
+def test_a_look_that_meets_its_levels_rule_is_followed_by_a_longer_look_not_a_move(noisy_run):
+    result, prep = noisy_run
     traj = jax.tree.map(np.asarray, result.trajectory)
     converged = np.asarray(result.outcome) == Outcome.CONVERGED
     assert converged.all()
@@ -151,17 +138,17 @@ def test_a_look_that_meets_its_levels_rule_is_followed_by_a_longer_look_not_a_mo
     np.testing.assert_allclose(ratio, np.sqrt((1 / (2 * K) + 1 / 4) / (1 / K + 1 / 4)), rtol=0.05)
 
 
-def test_each_levels_thresholds_come_from_its_own_floor(levels_run, scene64):
-    _, prep = levels_run
+def test_each_levels_thresholds_come_from_its_own_floor(noisy_run, scene64):
+    _, prep = noisy_run
     trials = paper.trials_for(paper.SETS[2], 2, 7, control.Gains.default(jnp.float64), 0.3, dtype=jnp.float64)
-    k = CFG_LEVELS.stop_noise_factor
+    k = CFG.stop_noise_factor
     for b in range(2):
         trial, ctx = jax.tree.map(lambda x, b=b: x[b], (trials, prep.ctx))
         for j, frames in enumerate(dwell.level_frames(K, 2, 2)):
-            d0, theta0 = loop.noise_floor(scene64, trial, CFG_LEVELS, ctx, frames)
-            theta_rule = np.deg2rad(CFG_LEVELS.stop_theta_deg)
+            d0, theta0 = loop.noise_floor(scene64, trial, CFG, ctx, frames)
+            theta_rule = np.deg2rad(CFG.stop_theta_deg)
             assert float(prep.stop_theta_look[b, j]) == pytest.approx(max(theta_rule, k * float(theta0)))
-            assert float(prep.stop_d_look[b, j]) == pytest.approx(max(CFG_LEVELS.stop_d_px, k * float(d0)))
+            assert float(prep.stop_d_look[b, j]) == pytest.approx(max(CFG.stop_d_px, k * float(d0)))
     # longer looks, lower thresholds, below the per-frame ones (θ included: not the per-frame θ)
     assert np.all(np.asarray(prep.stop_theta_look[:, 1]) < np.asarray(prep.stop_theta_look[:, 0]))
     assert np.all(np.asarray(prep.stop_theta_look[:, 0]) < np.asarray(prep.stop_theta))
