@@ -20,7 +20,8 @@ kinematic plant, float32, early exit. A *variant* is an estimator, a filter gain
   secant step, the first 4 with its rotation), which stops on a look's mean; 1000 steps.
 * ``look_levels``: ``jvs reproduce --modern``'s settings (:data:`jvs.paper.MODERN_LOOP`): as
   ``look`` with a goal image of 1024 frames and looks that grow 32 → 128 → 512 frames as the tool
-  closes in (``dwell_levels`` 3), stopping on a 512-frame look; 6000 steps.
+  closes in (``dwell_levels`` 3), stopping on a 512-frame look; θ̂ threshold ≥ 0.1°, factor 1.4,
+  10000 steps.
 
 Every start sees the whole target (``paper.trials_for(..., visible_in=scene)``; ``--all-starts``
 keeps the 0.3–0.8 % of draws that do not, which end ``feature_lost`` at step 0).
@@ -60,17 +61,13 @@ VARIANTS = {
         stop_hold=3,
         filter_gain=0.3,
     ),
+    # session 5's look-and-move: MODERN_LOOP with one look length, a 64-frame goal, 1000 steps
     "look": dict(
-        estimator="vanishing_f",
-        stop_d_px=1.0,
+        paper.MODERN_LOOP,
         stop_theta_deg=0.02,
         stop_noise_factor=1.2,
-        floor_samples=16,
-        stop_hold=3,
         goal_frames=64,
-        dwell_frames=32,
-        dwell_move_steps=30,
-        dwell_rotation_steps=4,
+        dwell_levels=1,
         max_steps=1000,
     ),
     "look_levels": dict(paper.MODERN_LOOP),
