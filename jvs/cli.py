@@ -427,7 +427,7 @@ def _reproduce_args(p):
         "noise-aware stop, look-and-move); the noise stays the paper's unless --no-paper-settings",
     )
     p.add_argument(
-        "--max-steps", type=_positive(int), default=None, dest="max_steps", help="step limit (600; 6000 with --modern)"
+        "--max-steps", type=_positive(int), default=None, dest="max_steps", help="step limit (600; 10000 with --modern)"
     )
     p.add_argument("--out", default="runs/reproduce", help="run folder")
     p.add_argument("--force", action="store_true", help="replace a run folder that holds another run")
