@@ -10,7 +10,7 @@ kinematic plant, float32:
 
 * ``paper``: the vanishing estimator, d(T) < 15 px, 32 samples per edge (``jvs reproduce``'s
   paper settings), 600 steps;
-* ``modern``: :data:`jvs.paper.MODERN_LOOP` (``jvs reproduce --modern``), 6000 steps.
+* ``modern``: :data:`jvs.paper.MODERN_LOOP` (``jvs reproduce --modern``), 10000 steps.
 
 Per cell the share of trials that stop converged within 0.3° and 3 mm of the goal (tool errors).
 ``run`` writes ``maps.npz`` (the per-trial metrics of both methods and the grid); ``plot`` draws it.
