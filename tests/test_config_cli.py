@@ -207,6 +207,14 @@ def test_cli_reproduce_modern_is_the_modern_loop_on_the_papers_noise():
     )
 
 
+def test_noisy_modern_config_is_the_modern_loop():
+    """docs/robustness.md: configs/run_noisy_modern.yaml is one trial of `jvs reproduce --modern`."""
+    path = os.path.join(os.path.dirname(__file__), "..", "configs", "run_noisy_modern.yaml")
+    loop_section = cfgmod.load(path).loop
+    for key, value in paper.MODERN_LOOP.items():
+        assert getattr(loop_section, key) == value, key
+
+
 def test_every_command_has_help(capsys):
     for name in cli.COMMANDS:
         with pytest.raises(SystemExit) as info:
