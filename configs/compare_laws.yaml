@@ -6,7 +6,7 @@
 loop:
   estimator: essential
   horizon: {max_steps: 400}
-  rollout: {kind: early_exit}
+  rollout: {kind: refill}
 sweep:
   n_trials: 512
   block_size: 256

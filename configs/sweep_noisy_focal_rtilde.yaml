@@ -17,6 +17,6 @@ sweep:
     per_cell: 24
 loop:
   preset: handover
-  rollout: {kind: early_exit}   # end a batch once every trial has stopped (no gradients)
+  rollout: {kind: refill}   # a slot whose trial has stopped takes the next trial (no gradients)
 output:
   dir: runs/sweep_noisy_focal_rtilde

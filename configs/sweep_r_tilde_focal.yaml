@@ -13,6 +13,6 @@ sweep:
     per_cell: 16
 loop:
   horizon: {max_steps: 300}
-  rollout: {kind: early_exit}   # end a batch once every trial has stopped (3x faster; no gradients)
+  rollout: {kind: refill}   # a slot whose trial has stopped takes the next trial (no gradients)
 output:
   dir: runs/sweep_r_tilde_focal

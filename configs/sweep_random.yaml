@@ -12,6 +12,6 @@ sweep:
     t_tilde_mm: [0.0, 100.0]
 loop:
   horizon: {max_steps: 300}
-  rollout: {kind: early_exit}   # end a batch once every trial has stopped (3x faster; no gradients)
+  rollout: {kind: refill}   # a slot whose trial has stopped takes the next trial (no gradients)
 output:
   dir: runs/sweep_random

@@ -4,6 +4,7 @@
     python experiments/precision.py sets --trials 1000 --sigmas 0 0.5 1
     python experiments/precision.py sets --trials 1000 --sigmas 0 --law paper       # the comparison noise-free
     python experiments/precision.py calibration --trials 2000 --sigma 0.5
+    python experiments/precision.py rates
     jvs sweep configs/sweep_noisy_focal_rtilde.yaml && \\
         python experiments/precision.py map runs/sweep_noisy_focal_rtilde --png docs/figures/noisy_focal_rtilde.png
 
@@ -22,6 +23,12 @@ focal scale 0.5–2, skew ±20 px, principal point 0–100 px off, R̃ to 45°, 
 (λmin(sym(R̃Ã)) > 0) and outside, by focal scale and R̃, and per trial the slowest and the
 fastest rate of the near law linearised at the goal (:func:`near_rates`: the calibration alone
 decides whether the hand-over is stable there).
+
+``rates``: where the hand-over can break: on a grid of focal scale × R̃ angle (``--axes``
+random axes per cell, the principal point exact, T̃ = 0), the slowest and the fastest rate of the
+near law linearised at the goal (:func:`near_rates`) beside Theorem 1's margin. A slowest rate
+≤ 0 is a near law that does not converge to the goal; a fastest rate above 2/dt one that the
+control period makes oscillate.
 
 ``map``: the share within 0.3° and 3 mm per cell of a ``jvs sweep`` run folder (its
 ``trials.npz``), as a markdown table and a heatmap.
@@ -254,6 +261,42 @@ def cmd_calibration(args) -> None:
         print(f"wrote {args.out}")
 
 
+def cmd_rates(args) -> None:
+    from jvs import stability
+
+    scene = loop.default_scene()
+    gains = handover.HandoverGains.default()
+    lp = handover.recipe()
+    a = np.asarray(scene.camera.a, np.float64)
+    rng = np.random.default_rng(args.seed)
+    axes = rng.normal(size=(args.axes, 3))
+    axes /= np.linalg.norm(axes, axis=1, keepdims=True)
+    cals, cells = [], []
+    for fs in args.focal:
+        for ang in args.r_tilde:
+            for ax in axes:
+                a_est = cam.intrinsics(a[0, 0] * fs, a[1, 1] * fs, a[0, 2], a[1, 2])
+                rot = lie.so3_exp(jnp.asarray(np.deg2rad(ang) * ax, jnp.float32))
+                cals.append(cam.Calibration(a_est, rot, jnp.zeros(3, jnp.float32)))
+                cells.append((fs, ang))
+    batch = jax.tree.map(lambda *x: jnp.stack(x), *cals)
+    ev = np.asarray(jax.jit(jax.vmap(lambda c: near_rates(scene, c, gains, lp.samples_per_edge)))(batch))
+    margin = np.asarray(jax.vmap(lambda c: stability.theorem1_margin(scene.camera.a, c.a_est, c.r_tilde))(batch))
+    slow, fast = ev.real.min(axis=1), ev.real.max(axis=1) * lp.dt
+    cells = np.asarray(cells)
+    print(f"near law linearised at the goal, {args.axes} R̃ axes per cell; {machine()}\n")
+    header = ["R̃ (°) \\ focal scale"] + [f"{f:g}" for f in args.focal]
+    rows = []
+    for ang in args.r_tilde:
+        row = [f"{ang:g}"]
+        for fs in args.focal:
+            sel = (cells[:, 0] == fs) & (cells[:, 1] == ang)
+            row.append(f"{slow[sel].min():.2f} / {fast[sel].max():.2f} / {margin[sel].min():.2f}")
+        rows.append(row)
+    print("slowest rate (1/s, min over axes) / fastest rate · dt (max) / Theorem 1 margin (min)\n")
+    print(markdown_table(header, rows))
+
+
 # --------------------------------------------------------------------------- the noisy map
 
 
@@ -317,13 +360,18 @@ def main(argv=None) -> None:
     c.add_argument("--block", type=int, default=256)
     c.add_argument("--show", type=int, default=20, help="misses listed")
     c.add_argument("--out", default=None, help="npz of the per-trial results")
+    r = sub.add_parser("rates", help="the near law linearised at the goal over focal scale × R̃")
+    r.add_argument("--focal", type=float, nargs="+", default=[0.1, 0.25, 0.5, 1.0, 2.0, 4.0, 8.0])
+    r.add_argument("--r-tilde", type=float, nargs="+", default=[0, 30, 60, 75, 90, 105, 120], dest="r_tilde")
+    r.add_argument("--axes", type=int, default=8)
+    r.add_argument("--seed", type=int, default=0)
     g = sub.add_parser("map", help="share within per cell of a jvs sweep folder")
     g.add_argument("run_dir")
     g.add_argument("--png", default=None)
     g.add_argument("--x", default="focal_scale")
     g.add_argument("--y", default="r_tilde_deg")
     args = p.parse_args(argv)
-    {"sets": cmd_sets, "calibration": cmd_calibration, "map": cmd_map}[args.cmd](args)
+    {"sets": cmd_sets, "calibration": cmd_calibration, "rates": cmd_rates, "map": cmd_map}[args.cmd](args)
 
 
 if __name__ == "__main__":

@@ -689,6 +689,7 @@ def _reproduce_config(args) -> cfgmod.Config:
         data["loop"] = dict(preset="handover")
     if args.max_steps is not None:
         data["loop"]["horizon"] = dict(max_steps=args.max_steps)
+    data["loop"]["rollout"] = dict(kind="refill")  # each set runs as a queue: it costs the steps its trials take
     if args.config:
         data = cfgmod.merge(data, cfgmod.read_yaml(args.config))
     return cfgmod.from_dict(data, list(args.overrides), "reproduce")

@@ -144,8 +144,32 @@ class EarlyExit:
     kind: ClassVar[str] = "early_exit"
 
 
+@dataclasses.dataclass(frozen=True)
+class Refill:
+    """Run a batch as a queue (:func:`run_queue`): a fixed number of slots step together, and
+    a slot whose trial has ended takes the next trial of the batch, so a batch costs the sum of
+    its trials' steps, not its slowest trial's steps times its size. The slots are
+    :func:`run_queue`'s ``slots`` (:func:`run_batch`: up to 256; a sweep: its ``block_size``).
+    One trial alone (:func:`run_trial`) runs as with :class:`EarlyExit`. Not differentiable (a
+    gradient raises); no trajectory.
+
+    Attributes:
+      refill: trials started together; a free slot waits (idle) until ``refill`` slots are free
+        or the queue's last trials start, so at most ``refill − 1`` slots idle meanwhile.
+    """
+
+    kind: ClassVar[str] = "refill"
+    refill: int = 16
+
+    def __post_init__(self):
+        _check_ints(self, (("refill", 1, None),))
+
+
 #: kind → rollout class; a config's ``loop.rollout: {kind: ...}`` picks one.
-ROLLOUTS: dict[str, type] = {Scan.kind: Scan, EarlyExit.kind: EarlyExit}
+ROLLOUTS: dict[str, type] = {Scan.kind: Scan, EarlyExit.kind: EarlyExit, Refill.kind: Refill}
+
+#: rollouts that end a trial at its stop (a ``lax.while_loop``): no gradient, no trajectory
+EARLY_STOPPING = (EarlyExit, Refill)
 
 
 def _check_ints(obj, rules) -> None:
@@ -177,7 +201,7 @@ class Loop:
       sensing: :class:`Sensing` (samples per edge, goal frames).
       horizon: :class:`Horizon` (steps, period).
       save: :class:`SaveAt` (the trajectory).
-      rollout: :class:`Scan` or :class:`EarlyExit`.
+      rollout: :class:`Scan`, :class:`EarlyExit` or :class:`Refill`.
       gamma: weight of ‖T‖² in the Lyapunov function (1/m², eq 12), for the metrics.
       oracle_noise: perturbation (rad) of the ``oracle`` estimator.
     """
@@ -221,12 +245,12 @@ class Loop:
                 fail(name, "a number ≥ 0")
         if self.smoother is not None and self.endgame is not None:
             fail("smoother", "null with an endgame (look-and-move averages at rest instead)")
-        if isinstance(self.rollout, EarlyExit) and self.save.trajectory:
+        if isinstance(self.rollout, EARLY_STOPPING) and self.save.trajectory:
             fail("rollout", "Scan() when save.trajectory is on (an early exit returns no per-step arrays)")
 
     def with_trajectory(self) -> Loop:
         """This loop saving its trajectory (an early exit becomes a scan: ``jvs run``'s figures)."""
-        rollout = Scan() if isinstance(self.rollout, EarlyExit) else self.rollout
+        rollout = Scan() if isinstance(self.rollout, EARLY_STOPPING) else self.rollout
         return dataclasses.replace(self, save=SaveAt(trajectory=True), rollout=rollout)
 
     def with_horizon(self, max_steps: int, rollout=None) -> Loop:
@@ -252,7 +276,7 @@ class Loop:
 jax.tree_util.register_dataclass(
     Loop, data_fields=["stop"], meta_fields=[f.name for f in dataclasses.fields(Loop) if f.name != "stop"]
 )
-for _cls in (Sensing, Horizon, SaveAt, Scan, EarlyExit):
+for _cls in (Sensing, Horizon, SaveAt, Scan, EarlyExit, Refill):
     jax.tree_util.register_dataclass(_cls, data_fields=[], meta_fields=[f.name for f in dataclasses.fields(_cls)])
 
 
@@ -679,7 +703,7 @@ def _guard_float(x):
 
 def _roll_out(loop: Loop, body, state0: LoopState):
     """``(final state, trajectory or None)`` of ``body`` over the horizon, as ``loop.rollout`` says."""
-    if isinstance(loop.rollout, EarlyExit):
+    if isinstance(loop.rollout, EARLY_STOPPING):
         # vmap turns the predicate into "any trial of the batch still running", so a batch stops
         # once its slowest trial has
         def cond(carry):
@@ -707,13 +731,12 @@ def run_trial(plant: Plant, scene: Scene, trial: Trial, loop: Loop) -> Result:
       The trial's :class:`Result`.
     """
     check_compatible(scene, trial, loop)
-    if isinstance(loop.rollout, EarlyExit):  # a gradient then says why it cannot pass
+    if isinstance(loop.rollout, EARLY_STOPPING):  # a gradient then says why it cannot pass
         scene, trial = jax.tree.map(_guard_float, (scene, trial))
     prep = prepare(scene, trial, loop)
     state0 = initial_state(plant, scene, trial, loop, prep)
     body = functools.partial(step, plant, scene, trial, loop, prep)
     state, traj = _roll_out(loop, body, state0)
-    rot_err, trans_err = lie.pose_error(prep.goal_tool, plant.tool_pose(state.plant))
     if traj is not None:
         traj = dict(
             traj,
@@ -721,6 +744,12 @@ def run_trial(plant: Plant, scene: Scene, trial: Trial, loop: Loop) -> Result:
             goal_tool_rot=prep.goal_tool.rot,
             goal_tool_trans=prep.goal_tool.trans,
         )
+    return _result(plant, prep, state, traj)
+
+
+def _result(plant: Plant, prep: Prepared, state: LoopState, traj=None) -> Result:
+    """The :class:`Result` of a trial's final state (one trial)."""
+    rot_err, trans_err = lie.pose_error(prep.goal_tool, plant.tool_pose(state.plant))
     return Result(
         outcome=state.outcome,
         steps=state.steps,
@@ -734,8 +763,144 @@ def run_trial(plant: Plant, scene: Scene, trial: Trial, loop: Loop) -> Result:
 
 
 def run_batch(plant: Plant, scene: Scene, trials: Trial, loop: Loop) -> Result:
-    """``run_trial`` vmapped over the leading axis of every leaf of ``trials``."""
+    """``run_trial`` vmapped over the leading axis of every leaf of ``trials``; with
+    ``rollout=Refill(...)`` the batch runs as a queue (:func:`run_queue`), to the same results."""
+    if isinstance(loop.rollout, Refill):
+        return run_queue(plant, scene, trials, loop, slots=min(QUEUE_SLOTS, _leading(trials)))
     return jax.vmap(run_trial, in_axes=(None, None, 0, None))(plant, scene, trials, loop)
+
+
+class _Queue(NamedTuple):
+    """The carry of :func:`run_queue`: B slots over a queue of Q trials.
+
+    Attributes:
+      trial, prep, state: (B,) each slot's trial, what it prepared, and its loop state.
+      i: (B,) int32 steps the slot's trial has run.
+      index: (B,) int32 the slot's trial in the queue; Q for a free slot.
+      next: () int32 the next trial of the queue to start.
+      out: (Q,) :class:`Result`, each written at its trial's index once the trial has ended.
+    """
+
+    trial: Trial
+    prep: Prepared
+    state: LoopState
+    i: jax.Array
+    index: jax.Array
+    next: jax.Array
+    out: Result
+
+
+def _leading(tree) -> int:
+    sizes = {int(np.shape(x)[0]) if np.ndim(x) else -1 for x in jax.tree.leaves(tree)}
+    if len(sizes) != 1 or -1 in sizes:
+        raise ValueError(f"trials must have one leading batch axis on every leaf, got leading sizes {sorted(sizes)}")
+    return sizes.pop()
+
+
+#: :func:`run_batch`'s slots with a :class:`Refill` rollout (capped at the batch size)
+QUEUE_SLOTS = 256
+
+
+@lie.full_precision
+def run_queue(plant: Plant, scene: Scene, trials: Trial, loop: Loop, slots: int = QUEUE_SLOTS, n=None) -> Result:
+    """Run a batch of trials as a queue over ``slots`` slots (:class:`Refill`).
+
+    The slots step together (one vmapped :func:`step`, each slot at its own step index); when a
+    trial ends (stopped, faulted or at the horizon) its result is written at its own index and,
+    once ``loop.rollout.refill`` slots are free, the next trials of the queue start in them.
+    Nothing in a slot reads another slot and a trial sees the same step indices, keys and
+    thresholds wherever it runs, so its result is bitwise independent of the other trials, of
+    its place in the queue, of Q and of ``n`` (for given ``slots`` and ``refill``, the compiled
+    shapes). Against :func:`run_trial` alone or a vmapped batch it agrees in law, not in bits:
+    XLA compiles other shapes to other kernels, and a closed loop under noise amplifies their
+    last-bit differences.
+
+    Args:
+      plant, scene: shared by all trials.
+      trials: (Q,) a batched :class:`Trial`.
+      loop: its ``rollout`` a :class:`Refill`.
+      slots: trials stepped together (more than Q leaves some idle); a trial's result depends on ``slots`` and
+        ``loop.rollout.refill`` (the compiled shapes), not on Q, ``n`` or its place in the queue.
+      n: () int, run only the first ``n`` trials (the rest is padding of a fixed-shape queue;
+        their results stay zero); None: all Q.
+
+    Returns:
+      (Q,) :class:`Result` in queue order (no trajectory).
+    """
+    if not isinstance(loop.rollout, Refill):
+        raise ValueError(f"loop.rollout must be a Refill for run_queue, got {type(loop.rollout).__name__}")
+    q = _leading(trials)
+    slots = int(slots)
+    k = min(loop.rollout.refill, slots)
+    check_compatible(scene, jax.tree.map(lambda x: x[0], trials), loop)
+    scene, trials = jax.tree.map(_guard_float, (scene, trials))  # a gradient says why it cannot pass
+    n = jnp.asarray(q if n is None else n, jnp.int32)
+
+    def start(trial):
+        prep = prepare(scene, trial, loop)
+        return prep, initial_state(plant, scene, trial, loop, prep)
+
+    def advance(trial, prep, state, i):
+        return step(plant, scene, trial, loop, prep, state, i)[0]
+
+    def zeros(shape_tree, lead):
+        return jax.tree.map(lambda s: jnp.zeros((lead, *s.shape), s.dtype), shape_tree)
+
+    one = jax.tree.map(lambda x: x[0], trials)
+    prep_s, state_s = jax.eval_shape(start, one)
+    c0 = _Queue(
+        trial=jax.tree.map(lambda x: jnp.zeros((slots, *x.shape[1:]), x.dtype), trials),
+        prep=zeros(prep_s, slots),
+        state=zeros(state_s, slots),
+        i=jnp.zeros(slots, jnp.int32),
+        index=jnp.full(slots, q, jnp.int32),
+        next=jnp.int32(0),
+        out=zeros(jax.eval_shape(lambda p, s: _result(plant, p, s), prep_s, state_s), q),
+    )
+
+    def refill(c: _Queue) -> _Queue:  # start the next k trials in the first k free slots
+        pos = jnp.nonzero(c.index >= q, size=k, fill_value=slots)[0]
+        ids = c.next + jnp.arange(k, dtype=jnp.int32)
+        ok = (pos < slots) & (ids < n)
+        trial = jax.tree.map(lambda x: x[jnp.minimum(ids, q - 1)], trials)
+        prep, state = jax.vmap(start)(trial)
+        dst = jnp.where(ok, pos, slots)  # slots: dropped
+
+        def put(old, new):
+            return old.at[dst].set(new, mode="drop")
+
+        return c._replace(
+            trial=jax.tree.map(put, c.trial, trial),
+            prep=jax.tree.map(put, c.prep, prep),
+            state=jax.tree.map(put, c.state, state),
+            i=put(c.i, jnp.zeros(k, jnp.int32)),
+            index=put(c.index, ids),
+            next=c.next + jnp.sum(ok, dtype=jnp.int32),
+        )
+
+    def run_step(c: _Queue) -> _Queue:  # one control period in every slot
+        state = jax.vmap(advance)(c.trial, c.prep, c.state, c.i)
+        i = c.i + 1
+        ended = (c.index < q) & (state.done | (i >= loop.max_steps))
+
+        def write(out):
+            res = jax.vmap(functools.partial(_result, plant))(c.prep, state)
+            dst = jnp.where(ended, c.index, q)  # q: dropped
+            return jax.tree.map(lambda o, r: o.at[dst].set(r, mode="drop"), out, res)
+
+        out = jax.lax.cond(jnp.any(ended), write, lambda out: out, c.out)
+        return c._replace(state=state, i=i, index=jnp.where(ended, q, c.index), out=out)
+
+    def body(c: _Queue) -> _Queue:
+        free = jnp.sum(c.index >= q, dtype=jnp.int32)
+        waiting = n - c.next
+        start_now = (waiting > 0) & (free >= jnp.minimum(jnp.int32(k), waiting))
+        return jax.lax.cond(start_now, refill, run_step, c)
+
+    def running(c: _Queue):
+        return (c.next < n) | jnp.any(c.index < q)
+
+    return jax.lax.while_loop(running, body, c0).out
 
 
 # --------------------------------------------------------------------------- conveniences

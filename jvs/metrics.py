@@ -39,7 +39,11 @@ def trial_metrics(plant: Plant, scene: Scene, trial: Trial, cfg: Loop) -> dict[s
       target corners in the goal camera frame (inf when T̃ = 0, 0 when margin ≤ 0, NaN for a law
       without such a bound, e.g. IBVS).
     """
-    r = loop.run_trial(plant, scene, trial, cfg)
+    return result_metrics(scene, trial, cfg, loop.run_trial(plant, scene, trial, cfg))
+
+
+def result_metrics(scene: Scene, trial: Trial, cfg: Loop, r: loop.Result) -> dict[str, jax.Array]:
+    """:func:`trial_metrics` of a trial already run (``r`` its :class:`jvs.loop.Result`)."""
     cal = trial.calibration
     a_true = scene.camera.a
     points_goal = scene.goal_camera.inverse().apply(scene.target.corners)
@@ -52,3 +56,10 @@ def trial_metrics(plant: Plant, scene: Scene, trial: Trial, cfg: Loop) -> dict[s
         else bound(trial.gains, a_true, cal.a_est, cal.r_tilde, cal.t_tilde, points_goal)
     )
     return out
+
+
+def queue_metrics(plant: Plant, scene: Scene, trials: Trial, cfg: Loop, slots: int, n) -> dict[str, jax.Array]:
+    """:func:`trial_metrics` of a batch (Q,) run as a queue (:func:`jvs.loop.run_queue`, ``cfg.rollout``
+    a :class:`jvs.loop.Refill`); only the first ``n`` trials run. Returns name -> (Q,)."""
+    r = loop.run_queue(plant, scene, trials, cfg, slots=slots, n=n)
+    return jax.vmap(result_metrics, in_axes=(None, 0, None, 0))(scene, trials, cfg, r)

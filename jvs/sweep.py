@@ -11,6 +11,12 @@
 * ``chunk_size``: how many trials go into one file ``chunk_XXXXX.npz`` under ``out_dir`` (the
   unit of resuming and of the progress bar).
 
+With a :class:`jvs.loop.Refill` rollout a chunk runs as one queue per device
+(:func:`jvs.loop.run_queue`): ``block_size`` slots step together and a slot whose trial has
+ended takes the chunk's next trial, so a chunk costs the sum of its trials' steps instead of
+blocks × the slowest trial's steps. A trial's result is again bitwise independent of
+``chunk_size`` and of its place (the compiled shapes are the slots and the refill count).
+
 Blocks are split over all local devices with ``shard_map`` on a 1-D mesh (axis ``"batch"``).
 The store (:mod:`jvs.store`) makes a rerun with the same inputs resume where the last one stopped
 and end bitwise identical to an uninterrupted run; a rerun with other inputs is refused.
@@ -32,8 +38,8 @@ from jax.sharding import Mesh, NamedSharding
 from jax.sharding import PartitionSpec as P
 
 from jvs import store
-from jvs.loop import Loop, Scene, Trial
-from jvs.metrics import METRICS, trial_metrics
+from jvs.loop import Loop, Refill, Scene, Trial
+from jvs.metrics import METRICS, queue_metrics, trial_metrics
 from jvs.plants.base import Plant
 
 #: the default number of trials per device in one compiled call
@@ -92,18 +98,24 @@ def batch_size(trials: Trial) -> int:
 _RUNNERS: dict = {}
 
 
-def _runner(cfg: Loop, devices: tuple):
-    """jit(shard_map(vmap(trial_metrics))) over a 1-D mesh of ``devices``; one per (cfg, devices)."""
-    key = (cfg, devices)
+def _runner(cfg: Loop, devices: tuple, slots: int):
+    """jit(shard_map(...)) over a 1-D mesh of ``devices``, one per (cfg, devices, slots): of
+    vmap(trial_metrics) over a block, or, for a :class:`Refill` rollout, of one queue per device
+    (:func:`jvs.metrics.queue_metrics` over ``slots`` slots; its (1,) argument is the count of
+    the device's trials that run)."""
+    key = (cfg, devices, slots)
     if key not in _RUNNERS:
         mesh = Mesh(np.array(devices, dtype=object), ("batch",))
 
-        def local(plant, scene, trials):
+        def local(plant, scene, trials, n):
+            if isinstance(cfg.rollout, Refill):
+                return queue_metrics(plant, scene, trials, cfg, slots, n[0])
             return jax.vmap(trial_metrics, in_axes=(None, None, 0, None))(plant, scene, trials, cfg)
 
         # check_vma=False: the loop's scan starts from constants (replicated) and carries per-trial
         # values (varying); every trial is independent, so nothing crosses devices anyway.
-        f = jax.shard_map(local, mesh=mesh, in_specs=(P(), P(), P("batch")), out_specs=P("batch"), check_vma=False)
+        specs = (P(), P(), P("batch"), P("batch"))
+        f = jax.shard_map(local, mesh=mesh, in_specs=specs, out_specs=P("batch"), check_vma=False)
         _RUNNERS[key] = (jax.jit(f), NamedSharding(mesh, P("batch")), NamedSharding(mesh, P()))
     return _RUNNERS[key]
 
@@ -121,12 +133,12 @@ def _positive_int(value, name: str) -> int:
 _COMPILED: dict = {}
 
 
-def _compiled(run, plant_d, scene_d, block: Trial, block_size: int, devices: tuple):
+def _compiled(run, plant_d, scene_d, block: Trial, counts, block_size: int, devices: tuple):
     """The runner compiled for one block's shape, refused (:class:`TooLarge`) when its buffers
     exceed the memory free on a device; cached beside the runner."""
     key = (id(run), str(jax.tree.map(lambda x: (np.shape(x), str(x.dtype)), block)))
     if key not in _COMPILED:
-        compiled = run.lower(plant_d, scene_d, block).compile()
+        compiled = run.lower(plant_d, scene_d, block, counts).compile()
         try:
             ma = compiled.memory_analysis()
             need = (ma.temp_size_in_bytes + ma.argument_size_in_bytes + ma.output_size_in_bytes) / len(devices)
@@ -170,7 +182,8 @@ def sweep(
       on_chunk: called as ``on_chunk(i, metrics_of_chunk_i)`` after chunk i is computed and
         written (not for chunks loaded on resume).
       block_size: trials per device in each compiled call (the one compiled shape; memory
-        bound), at most ``ceil(N / devices)``. Results are bitwise independent of
+        bound), at most ``ceil(N / devices)``; with a :class:`jvs.loop.Refill` rollout, the
+        slots of each device's queue. Results are bitwise independent of
         ``chunk_size`` and of the device count, and of N for N ≥ ``block_size`` × devices.
       on_resume: with ``out_dir``, called once as ``on_resume(k, n_chunks, trials_done)``
         before anything is compiled when k ≥ 1 chunks are already there.
@@ -239,18 +252,28 @@ def sweep(
             on_resume(len(parts), n_chunks, sum(bounds(i)[1] - bounds(i)[0] for i in parts))
 
     if len(parts) < n_chunks:
-        run, batch_sharding, replicated = _runner(cfg, devices)
+        run, batch_sharding, replicated = _runner(cfg, devices, block_size)
         plant_d = jax.device_put(plant, replicated)
         scene_d = jax.device_put(scene, replicated)
         host_trials = jax.tree.map(np.asarray, trials)
 
+    def run_call(idx: np.ndarray, counts: np.ndarray) -> dict:
+        block = jax.device_put(_take(host_trials, idx), batch_sharding)
+        counts = jax.device_put(counts.astype(np.int32), batch_sharding)
+        out = _compiled(run, plant_d, scene_d, block, counts, block_size, devices)(plant_d, scene_d, block, counts)
+        return {k: np.asarray(out[k]) for k in METRICS}
+
     def run_range(lo: int, hi: int) -> dict:
+        if isinstance(cfg.rollout, Refill):  # one queue per device: the chunk, padded to its fixed length
+            q = -(-chunk_size // len(devices))
+            idx = np.minimum(np.arange(lo, lo + q * len(devices)), hi - 1)
+            counts = np.clip(hi - lo - q * np.arange(len(devices)), 0, q)
+            return {k: v[: hi - lo] for k, v in run_call(idx, counts).items()}
         outs = []
         for start in range(lo, hi, call):
             idx = np.minimum(np.arange(start, start + call), hi - 1)  # pad with the range's last trial
-            block = jax.device_put(_take(host_trials, idx), batch_sharding)
-            out = _compiled(run, plant_d, scene_d, block, block_size, devices)(plant_d, scene_d, block)
-            outs.append({k: np.asarray(out[k])[: min(call, hi - start)] for k in METRICS})
+            out = run_call(idx, np.full(len(devices), block_size))
+            outs.append({k: v[: min(call, hi - start)] for k, v in out.items()})
         return {k: np.concatenate([o[k] for o in outs]) for k in METRICS}
 
     from tqdm.auto import tqdm
