@@ -6,6 +6,8 @@
 # Stages, each under its own time limit (`timeout`), all under one total budget:
 #   env         the card (nvidia-smi), Python, JAX, which packages import         -> run_all.log
 #   kinematic   experiments/bench.py, kinematic plant at batch 65536 .. 1048576    -> throughput.md
+#   map_cost    experiments/map_cost.py: the 10,000-calibration noisy map, fixed
+#               blocks against the queue (Refill), compile included              -> throughput.md
 #   mjx         experiments/bench.py, the MJX arm: Euler at 2 ms (20 substeps) and
 #               implicitfast at 40 ms (1 substep per 40 ms period)                -> throughput.md
 #   image       experiments/image_closed_loop.py: cost of image mode at 1024 trials,
@@ -33,7 +35,7 @@
 #
 # Environment:
 #   JVS_GPU_BUDGET  total seconds for the stages (default 520; the install comes before)
-#   JVS_GPU_STAGES  the stages to run, of: env kinematic mjx image noise_map worst_case (default all)
+#   JVS_GPU_STAGES  the stages to run, of: env kinematic map_cost mjx image noise_map worst_case (default all)
 #   JVS_GPU_SMOKE=1 every stage at a tiny size, with no limit of its own but the total budget (the
 #                   worst case on the kinematic plant: the MJX arm's gradient compiles for minutes
 #                   on a CPU): checks the stages on a CPU, one at a time there, e.g.
@@ -54,12 +56,12 @@ cd "$REPO" || exit 2
 PY=${PYTHON:-python3}
 DEPS=${DEPS:-/tmp/jvs_deps}
 SMOKE=${JVS_GPU_SMOKE:-0}
-STAGES=" ${JVS_GPU_STAGES:-env kinematic mjx image noise_map worst_case} "
+STAGES=" ${JVS_GPU_STAGES:-env kinematic map_cost mjx image noise_map worst_case} "
 for s in $STAGES; do
     case $s in
-    env | kinematic | mjx | image | noise_map | worst_case) ;;
+    env | kinematic | map_cost | mjx | image | noise_map | worst_case) ;;
     *)
-        echo "run_all.sh: JVS_GPU_STAGES: unknown stage '$s' (env kinematic mjx image noise_map worst_case)" >&2
+        echo "run_all.sh: JVS_GPU_STAGES: unknown stage '$s' (env kinematic map_cost mjx image noise_map worst_case)" >&2
         exit 2
         ;;
     esac
@@ -111,6 +113,7 @@ if [ "$SMOKE" = 1 ]; then
     MJX=(--batches 8 --steps 2 --repeats 1)
     MJX1=(--batches 8 --steps 2 --repeats 1)
     COST=(--trials 2 --steps 2)
+    MAPCOST=(--per-cell 1 --max-steps 4 --block 8 --chunk 36)
     SETS=(--trials 2 --max-steps 4)
     MAP=(--nx 2 --ny 2 --per-cell 1 --sigma-max 0.5)
     WC=(--steps 3 --starts 2 --batch 4)
@@ -123,6 +126,7 @@ else
     MJX=(--batches 65536 --steps 20 --repeats 2)
     MJX1=(--batches 65536 262144 --steps 20 --repeats 3)
     COST=(--trials 1024 --steps 20)
+    MAPCOST=(--per-cell 278 --block 2048 --chunk 10008)
     SETS=(--trials 200)
     MAP=()
     WC=(--steps 50 --starts 64 --batch 4096)
@@ -158,6 +162,9 @@ want env && stage env 60 - bash -c env_report
 
 if want kinematic; then
     stage kinematic 70 throughput.md "$PY" experiments/bench.py --plants kinematic "${KIN[@]}"
+fi
+if want map_cost; then
+    stage map_cost 120 throughput.md "$PY" experiments/map_cost.py "${MAPCOST[@]}"
 fi
 if want mjx; then
     stage mjx_euler_2ms 50 throughput.md "$PY" experiments/bench.py --plants mjx_arm "${MJX[@]}"

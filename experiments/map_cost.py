@@ -1,0 +1,90 @@
+"""What a noisy robustness map costs: fixed blocks that wait for their slowest trial against a
+queue that pays for the steps its trials take.
+
+    python experiments/map_cost.py                       # the 10,000-calibration map (6 × 6 cells × 278)
+    python experiments/map_cost.py --per-cell 8 --max-steps 100     # smoke
+
+The map is ``configs/sweep_noisy_focal_rtilde.yaml`` (focal scale × R̃ angle at σ = 0.5 px, the
+hand-over recipe of :mod:`jvs.recipes`, kinematic plant) with ``--per-cell`` trials per cell. It
+runs through :func:`jvs.sweep.sweep` twice in one process, on the same trials and the same block
+size: once with ``rollout=EarlyExit()`` (a block of ``--block`` trials ends once its slowest
+trial has) and once with ``rollout=Refill()`` (``--block`` slots over each chunk's queue). Each
+wall time includes compiling (a fresh jit for each rollout). Printed: wall, the steps the trials
+took (sum of ``steps``), the effective trial-steps/s (steps taken ÷ wall), and that the two runs
+agree in outcomes (shares; not bitwise: other compiled shapes).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import sys
+import time
+
+import numpy as np
+from common import machine, markdown_table, parser
+
+from jvs import config as cfgmod
+from jvs import loop, sampling, sweep
+
+CONFIG = os.path.join(os.path.dirname(__file__), "..", "configs", "sweep_noisy_focal_rtilde.yaml")
+
+
+def main(argv=None) -> None:
+    p = parser(__doc__)
+    p.add_argument("--per-cell", type=int, default=278, help="trials per cell of the 6 × 6 grid")
+    p.add_argument("--max-steps", type=int, default=None, help="the recipe's horizon (default its own)")
+    p.add_argument("--block", type=int, default=256, help="trials per block / slots of the queue")
+    p.add_argument("--chunk", type=int, default=2048, help="trials per chunk (one queue per chunk)")
+    p.add_argument("--rollouts", nargs="+", default=["early_exit", "refill"], choices=["early_exit", "refill"])
+    args = p.parse_args(argv)
+
+    overrides = [f"sweep.grid.per_cell={args.per_cell}"]
+    if args.max_steps is not None:
+        overrides.append(f"loop.horizon.max_steps={args.max_steps}")
+    cfg = cfgmod.from_dict(cfgmod.read_yaml(CONFIG), overrides, "sweep")
+    setup = cfgmod.build(cfg)
+    sw = cfg.sweep
+    trials, _ = sampling.grid(
+        sw.distribution, setup.scene, sw.grid.x, sw.grid.y, sw.grid.per_cell, seed=sw.seed, gains=setup.gains
+    )
+    n = sweep.batch_size(trials)
+    print(f"{n} trials, ≤ {setup.loop.max_steps} steps, block {args.block}, chunk {args.chunk}; {machine()}")
+    rows, results = [], {}
+    for kind in args.rollouts:
+        rollout = loop.EarlyExit() if kind == "early_exit" else loop.Refill()
+        lp = dataclasses.replace(setup.loop, rollout=rollout)
+        t0 = time.perf_counter()
+        m = sweep.sweep(
+            setup.plant, setup.scene, trials, lp, chunk_size=args.chunk, block_size=args.block, progress=False
+        )
+        wall = time.perf_counter() - t0
+        taken = int(np.sum(m["steps"]))
+        results[kind] = m
+        within = float(np.mean((m["rot_err_deg"] <= 0.3) & (m["trans_err_mm"] <= 3.0) & (m["outcome"] == 0)))
+        rows.append(
+            [kind, f"{wall:.0f}", f"{taken:,}", f"{taken / wall:,.0f}", f"{np.median(m['steps']):.0f}", f"{within:.3f}"]
+        )
+        print(f"  {kind}: {wall:.1f} s", file=sys.stderr)
+    print()
+    print(
+        markdown_table(
+            [
+                "rollout",
+                "wall (s, compile included)",
+                "steps taken",
+                "trial-steps/s",
+                "median steps",
+                "within 0.3° & 3 mm",
+            ],
+            rows,
+        )
+    )
+    if len(results) == 2:
+        a, b = results.values()
+        same = float(np.mean((a["outcome"] == b["outcome"]) & (a["steps"] == b["steps"])))
+        print(f"\nsame outcome and step count in {same:.3f} of the trials")
+
+
+if __name__ == "__main__":
+    main()
