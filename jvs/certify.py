@@ -385,7 +385,7 @@ class LawLoop(NamedTuple):
     Attributes:
       name: certify's name (:data:`LAWS`).
       law: the :data:`jvs.control.LAWS` name.
-      loop: the loop settings of the certificate's rollouts (early exit).
+      loop: the loop settings of the certificate's rollouts (a queue, :class:`jvs.loop.Refill`).
       run_section: the ``loop:`` section of the ``jvs run`` config that replays a draw.
       search_loop: the loop of the gradient search (stop rule off, fixed horizon, no early exit).
       control: the ``control:`` section (gains) of that config.
@@ -423,7 +423,8 @@ def _loop_for(name: str, noise_px: float, max_steps: int, dt: float, n_corners: 
     * ``pbvs`` and ``vs_2_5d`` take the pose from the essential matrix, or from the homography on
       a planar target (``pbvs_homography``, ``vs_2_5d_homography``, with the feature rule).
 
-    Every rollout of the certificate ends early once its block has stopped; the replay config uses
+    The certificate's draws run as a queue (each ends at its stop, and its slot takes the next
+    draw: :func:`jvs.loop.run_queue`); the replay config uses
     the full scan (``jvs run`` keeps the trajectory), the search the fixed horizon with the stop
     rule off (:func:`jvs.worst_case.search_loop_config`).
 
@@ -467,7 +468,7 @@ def _loop_for(name: str, noise_px: float, max_steps: int, dt: float, n_corners: 
         )
     else:
         raise ValueError(f"unknown certify law {name!r}; known: {', '.join(LAWS)}")
-    cfg = dataclasses.replace(cfg, law=law, rollout=loop.EarlyExit())
+    cfg = dataclasses.replace(cfg, law=law, rollout=loop.Refill())
     run_section = _section_of(dataclasses.replace(cfg, rollout=loop.Scan()))
     search = worst_case.search_loop_config(dataclasses.replace(cfg, horizon=loop.Horizon(max_steps=horizon, dt=dt)))
     return LawLoop(name, law, cfg, run_section, search, {})
@@ -692,16 +693,21 @@ def _trials(study: Study, draws: calibfiles.Draws, starts: Starts, gains, dtype)
     )
 
 
-@jax.jit
-def _rollout(plant, scene, a_true, trials, cfg):
-    """``run_trial`` of every draw with its own true camera: (B, 3, 3) ``a_true``, B trials."""
+#: draws per queue, in multiples of the slots (``block_size``): a queue's last trials run with
+#: slots idle, so a longer queue wastes less
+QUEUE_BLOCKS = 8
+
+
+@functools.partial(jax.jit, static_argnames=("cfg", "slots"))
+def _rollout(plant, scene, a_true, trials, n, cfg, slots: int):
+    """The first ``n`` draws of a queue, each with its own true camera ((Q, 3, 3) ``a_true``), run
+    as a queue over ``slots`` slots (:func:`jvs.loop.run_queue`)."""
     from jvs import loop
 
-    def one(a, trial):
-        sc = dataclasses.replace(scene, camera=dataclasses.replace(scene.camera, a=a))
-        return loop.run_trial(plant, sc, trial, cfg)
-
-    return jax.vmap(one)(a_true, trials)
+    q = a_true.shape[0]
+    scenes = jax.tree.map(lambda x: jnp.broadcast_to(x, (q, *jnp.shape(x))), scene)
+    scenes = dataclasses.replace(scenes, camera=dataclasses.replace(scenes.camera, a=a_true))
+    return loop.run_queue(plant, scenes, trials, cfg, slots=slots, n=n, scene_per_trial=True)
 
 
 def _take(x, idx):
@@ -709,15 +715,17 @@ def _take(x, idx):
 
 
 def _run_draws(plant, scene, a_true, trials, cfg, block: int, progress, label: str) -> dict:
-    """Every draw in fixed-size blocks (the last padded with copies of its last draw)."""
+    """Every draw, as queues of ``QUEUE_BLOCKS × block`` draws (the last one padded, its padding
+    never run) over ``block`` slots."""
     n = a_true.shape[0]
+    q = min(QUEUE_BLOCKS * block, n)
     out: dict[str, list] = {k: [] for k in ("outcome", "steps", "rot_err_deg", "trans_err_mm")}
     t0 = time.perf_counter()
-    for start in range(0, n, block):
-        stop = min(start + block, n)
-        idx = np.minimum(np.arange(start, start + block), stop - 1)
+    for start in range(0, n, q):
+        stop = min(start + q, n)
+        idx = np.minimum(np.arange(start, start + q), stop - 1)
         sel = functools.partial(_take, idx=jnp.asarray(idx))
-        res = _rollout(plant, scene, sel(a_true), jax.tree.map(sel, trials), cfg)
+        res = _rollout(plant, scene, sel(a_true), jax.tree.map(sel, trials), stop - start, cfg=cfg, slots=block)
         for k in out:
             out[k].append(np.asarray(getattr(res, k))[: stop - start])
         if progress is not None:

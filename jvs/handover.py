@@ -308,6 +308,18 @@ class HandoverStop:
         """() σ_pair (px): the noise of a current image (a mean of ``frames``) minus the goal image."""
         return floor.ctx.noise_px * float(np.sqrt(floor.goal_frames * (1.0 / frames + 1.0 / floor.goal_frames)))
 
+    def describe(self) -> str:
+        """The rule in words, for reports."""
+        rot = (
+            f" and the rotation signal below {self.rotation_factor:g} times its floor (at least {self.theta_deg:g}°)"
+            if self.floor_samples > 0
+            else ""
+        )
+        return (
+            f"stop when ‖s − s*‖ < {self.factor:g} times its noise floor (at least {self.px:g} px){rot}, "
+            f"held {self.hold} frames"
+        )
+
     def floors(self, floor: stopping.NoiseFloor, frames: int = 1) -> tuple[jax.Array, jax.Array]:
         """``(e₀, ρ₀)``: ‖s − s*‖'s RMS ``√(2N) σ_pair`` (px) and ρ's RMS over the synthetic goal
         frames (0 with ``floor_samples`` 0 or without an estimator)."""

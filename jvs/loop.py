@@ -418,17 +418,7 @@ def stop_d_px(loop: Loop) -> float | None:
 def describe(loop: Loop) -> str:
     """One sentence of a report: the loop's stop rule, smoother and endgame in words."""
     rule = stop_rule(loop)
-    if isinstance(rule, stopping.PoseStop):
-        text = f"stop when d(T) < {rule.d_px:g} px" + ("" if rule.theta_deg >= 180 else f" and θ̂ ≤ {rule.theta_deg:g}°")
-    elif isinstance(rule, stopping.NoiseAwareStop):
-        text = (
-            f"the noise-aware stop (factor {rule.factor:g} of the measured floors, d(T) ≥ {rule.d_px:g} px, "
-            f"θ̂ ≥ {rule.theta_deg:g}°, held {rule.hold} frames)"
-        )
-    elif isinstance(rule, stopping.FeatureStop):
-        text = f"stop when ‖s − s*‖ < {rule.px:g} px"
-    else:
-        text = "no stop rule (a fixed horizon)"
+    text = rule.describe() if hasattr(rule, "describe") else f"the stop rule {type(rule).__name__}"
     if loop.sensing.goal_frames > 1:
         text = f"a goal image of {loop.sensing.goal_frames} frames; " + text
     if loop.smoother is not None:
@@ -774,6 +764,7 @@ class _Queue(NamedTuple):
     """The carry of :func:`run_queue`: B slots over a queue of Q trials.
 
     Attributes:
+      scene: (B,) each slot's scene, or None where the queue shares one.
       trial, prep, state: (B,) each slot's trial, what it prepared, and its loop state.
       i: (B,) int32 steps the slot's trial has run.
       index: (B,) int32 the slot's trial in the queue; Q for a free slot.
@@ -781,6 +772,7 @@ class _Queue(NamedTuple):
       out: (Q,) :class:`Result`, each written at its trial's index once the trial has ended.
     """
 
+    scene: Scene | None
     trial: Trial
     prep: Prepared
     state: LoopState
@@ -802,7 +794,15 @@ QUEUE_SLOTS = 256
 
 
 @lie.full_precision
-def run_queue(plant: Plant, scene: Scene, trials: Trial, loop: Loop, slots: int = QUEUE_SLOTS, n=None) -> Result:
+def run_queue(
+    plant: Plant,
+    scene: Scene,
+    trials: Trial,
+    loop: Loop,
+    slots: int = QUEUE_SLOTS,
+    n=None,
+    scene_per_trial: bool = False,
+) -> Result:
     """Run a batch of trials as a queue over ``slots`` slots (:class:`Refill`).
 
     The slots step together (one vmapped :func:`step`, each slot at its own step index); when a
@@ -823,6 +823,8 @@ def run_queue(plant: Plant, scene: Scene, trials: Trial, loop: Loop, slots: int 
         ``loop.rollout.refill`` (the compiled shapes), not on Q, ``n`` or its place in the queue.
       n: () int, run only the first ``n`` trials (the rest is padding of a fixed-shape queue;
         their results stay zero); None: all Q.
+      scene_per_trial: ``scene`` has a leading axis Q too, one scene per trial (e.g. each
+        trial's own true camera); False: one scene for all.
 
     Returns:
       (Q,) :class:`Result` in queue order (no trajectory).
@@ -832,24 +834,32 @@ def run_queue(plant: Plant, scene: Scene, trials: Trial, loop: Loop, slots: int 
     q = _leading(trials)
     slots = int(slots)
     k = min(loop.rollout.refill, slots)
-    check_compatible(scene, jax.tree.map(lambda x: x[0], trials), loop)
+    if scene_per_trial and _leading(scene) != q:
+        raise ValueError(f"scene_per_trial: the scene's leading axis must be the {q} trials', got {_leading(scene)}")
+    first = functools.partial(jax.tree.map, lambda x: x[0])
+    one_scene = first(scene) if scene_per_trial else scene
+    check_compatible(one_scene, first(trials), loop)
     scene, trials = jax.tree.map(_guard_float, (scene, trials))  # a gradient says why it cannot pass
     n = jnp.asarray(q if n is None else n, jnp.int32)
+    # the queue's items: (scene, trial) pairs where each trial has its own scene
+    items = (scene, trials) if scene_per_trial else (None, trials)
 
-    def start(trial):
-        prep = prepare(scene, trial, loop)
-        return prep, initial_state(plant, scene, trial, loop, prep)
+    def start(sc, trial):
+        sc = scene if sc is None else sc
+        prep = prepare(sc, trial, loop)
+        return prep, initial_state(plant, sc, trial, loop, prep)
 
-    def advance(trial, prep, state, i):
-        return step(plant, scene, trial, loop, prep, state, i)[0]
+    def advance(sc, trial, prep, state, i):
+        return step(plant, scene if sc is None else sc, trial, loop, prep, state, i)[0]
 
     def zeros(shape_tree, lead):
         return jax.tree.map(lambda s: jnp.zeros((lead, *s.shape), s.dtype), shape_tree)
 
-    one = jax.tree.map(lambda x: x[0], trials)
-    prep_s, state_s = jax.eval_shape(start, one)
+    prep_s, state_s = jax.eval_shape(start, *first(items))
+    slot_items = jax.tree.map(lambda x: jnp.zeros((slots, *x.shape[1:]), x.dtype), items)
     c0 = _Queue(
-        trial=jax.tree.map(lambda x: jnp.zeros((slots, *x.shape[1:]), x.dtype), trials),
+        scene=slot_items[0],
+        trial=slot_items[1],
         prep=zeros(prep_s, slots),
         state=zeros(state_s, slots),
         i=jnp.zeros(slots, jnp.int32),
@@ -862,14 +872,15 @@ def run_queue(plant: Plant, scene: Scene, trials: Trial, loop: Loop, slots: int 
         pos = jnp.nonzero(c.index >= q, size=k, fill_value=slots)[0]
         ids = c.next + jnp.arange(k, dtype=jnp.int32)
         ok = (pos < slots) & (ids < n)
-        trial = jax.tree.map(lambda x: x[jnp.minimum(ids, q - 1)], trials)
-        prep, state = jax.vmap(start)(trial)
+        sc, trial = jax.tree.map(lambda x: x[jnp.minimum(ids, q - 1)], items)
+        prep, state = jax.vmap(start)(sc, trial)
         dst = jnp.where(ok, pos, slots)  # slots: dropped
 
         def put(old, new):
             return old.at[dst].set(new, mode="drop")
 
         return c._replace(
+            scene=jax.tree.map(put, c.scene, sc),
             trial=jax.tree.map(put, c.trial, trial),
             prep=jax.tree.map(put, c.prep, prep),
             state=jax.tree.map(put, c.state, state),
@@ -879,7 +890,7 @@ def run_queue(plant: Plant, scene: Scene, trials: Trial, loop: Loop, slots: int 
         )
 
     def run_step(c: _Queue) -> _Queue:  # one control period in every slot
-        state = jax.vmap(advance)(c.trial, c.prep, c.state, c.i)
+        state = jax.vmap(advance)(c.scene, c.trial, c.prep, c.state, c.i)
         i = c.i + 1
         ended = (c.index < q) & (state.done | (i >= loop.max_steps))
 

@@ -9,7 +9,8 @@ two methods, both on a single trial:
   an endgame that averages ``frames`` frames), from the :class:`NoiseFloor` the loop measures
   from the goal image alone;
 * ``check(thr, ctx, current, est) -> (holds, residual)``: whether the rule holds on this step's
-  image and estimate, and the residual (px) it tests (the trial's ``d_final``).
+  image and estimate, and the residual (px) it tests (the trial's ``d_final``);
+* ``describe() -> str``: the rule in words, for reports.
 
 The loop stops a trial once a rule has held on ``hold`` consecutive steps. Rules:
 
@@ -21,7 +22,8 @@ The loop stops a trial once a rule has held on ``hold`` consecutive steps. Rules
 * :class:`NeverStop`: runs to the horizon (fixed-horizon gradients), reporting another rule's
   residual.
 
-Adding a rule: a frozen dataclass with these two methods and a ``hold``, registered with
+Adding a rule: a frozen dataclass with ``thresholds``, ``check`` and a ``hold`` (``describe``
+optional: reports name the class without it), registered with
 :func:`register` and named in :data:`STOP_RULES` (configs then select it by ``kind``).
 """
 
@@ -174,6 +176,10 @@ class PoseStop:
             ),
         )
 
+    def describe(self) -> str:
+        """The rule in words, for reports."""
+        return f"stop when d(T) < {self.d_px:g} px" + ("" if self.theta_deg >= 180 else f" and θ̂ ≤ {self.theta_deg:g}°")
+
     def thresholds(self, floor: NoiseFloor, frames: int = 1) -> StopThresholds:
         dtype = floor.ctx.a_est.dtype
         return StopThresholds(_as(self.d_px, dtype), jnp.deg2rad(_as(self.theta_deg, dtype)), _as(0.0, dtype))
@@ -218,6 +224,13 @@ class NoiseAwareStop:
             ),
         )
 
+    def describe(self) -> str:
+        """The rule in words, for reports."""
+        return (
+            f"the noise-aware stop (factor {self.factor:g} of the measured floors, d(T) ≥ {self.d_px:g} px, "
+            f"θ̂ ≥ {self.theta_deg:g}°, held {self.hold} frames)"
+        )
+
     def thresholds(self, floor: NoiseFloor, frames: int = 1) -> StopThresholds:
         dtype = floor.ctx.a_est.dtype
         d0, theta0 = noise_floor(floor, frames, self.floor_samples)
@@ -249,6 +262,11 @@ class FeatureStop:
     def __post_init__(self):
         check_fields(self, (("px", lambda v: v >= 0, "≥ 0"), ("factor", lambda v: v >= 0, "≥ 0"), _hold_rule()))
 
+    def describe(self) -> str:
+        """The rule in words, for reports."""
+        floor = f" (at least {self.factor:g} times its noise floor)" if self.factor > 0 else ""
+        return f"stop when ‖s − s*‖ < {self.px:g} px" + floor
+
     def thresholds(self, floor: NoiseFloor, frames: int = 1) -> StopThresholds:
         dtype = floor.ctx.a_est.dtype
         feature = jnp.maximum(_as(self.px, dtype), self.factor * noise_floor(floor, frames, 0)[0])
@@ -267,6 +285,10 @@ class NeverStop:
     kind: ClassVar[str] = "never"
     measure: Any = None
     hold: int = 1
+
+    def describe(self) -> str:
+        """The rule in words, for reports."""
+        return "no stop rule (a fixed horizon)"
 
     def thresholds(self, floor: NoiseFloor, frames: int = 1) -> StopThresholds:
         return self.measure.thresholds(floor, frames)
