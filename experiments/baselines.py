@@ -3,8 +3,8 @@
 Every law runs on the same calibration-error samples and the same starts (one seed: trial i
 draws from ``fold_in(PRNGKey(seed), i)`` whatever the law), kinematic plant, ideal camera without
 pixel noise (with noise the paper's law's θ̂ < 0.5° rule rarely fires: 3 of 64 exact-calibration
-trials at σ = 0.05 px; the noise-aware stop rule is docs/robustness.md's), float32, the default scene (the
-paper-like target of 24 corners at 0.5 m).
+trials at σ = 0.05 px; the same laws under noise, each with a noise-aware stop rule:
+experiments/laws_noise.py), float32, the default scene (the paper-like target of 24 corners at 0.5 m).
 
 Fair gains: the paper's law keeps its defaults (k_ω = 2 /s, k_v = 3e-4 m/s/px); each classic law's
 rate λ is set so that its median number of steps to the stop rule at the *exact* calibration
@@ -76,33 +76,44 @@ def _with_rate(gains, lam: float):
     return dataclasses.replace(gains, k=jnp.asarray(lam, gains.k.dtype))
 
 
+def exact_median_steps(name: str, gains, scene, n: int, steps: int, seed: int, block: int) -> tuple[float, float]:
+    """``(median steps, converged share)`` of ``name`` with ``gains`` at the exact calibration,
+    noise-free, with its own stop rule, on the ``n`` draws of seed ``seed + 1`` (the gain
+    tuning's starts); the median is over the converged trials (NaN when none converged)."""
+    trials, _ = sampling.sample(sampling.TrialDistribution(), scene, n, seed=seed + 1, gains=gains)
+    m = _run(name, gains, trials, steps, block)
+    conv = m["outcome"] == outcomes.CONVERGED
+    return (float(np.median(m["steps"][conv])) if conv.any() else float("nan")), float(conv.mean())
+
+
+def tuned_gains(name: str, ref_steps: float | None, scene, n: int, steps: int, seed: int, block: int):
+    """The fair gains of ``name``: ``(gains, info)``. The paper's law keeps its defaults; a
+    classic law's rate is ``λ = steps(λ = 1) / ref_steps`` (:func:`exact_median_steps` at λ = 1;
+    ``ref_steps`` the paper's law's), or 1 where nothing converged at λ = 1."""
+    gains = LAWS[name][2]()
+    if name == "taylor_ostrowski":
+        return gains, {}
+    med1, _ = exact_median_steps(name, _with_rate(gains, 1.0), scene, n, steps, seed, block)
+    lam = med1 / ref_steps if np.isfinite(med1) else 1.0
+    return _with_rate(gains, lam), dict(k_first=1.0, exact_median_steps_at_k1=med1, k=lam)
+
+
 def cmd_run(args) -> None:
     os.makedirs(args.out, exist_ok=True)
     scene = loop.default_scene()
     name = args.law
-    gains = LAWS[name][2]()
     t0 = time.time()
-    exact = sampling.TrialDistribution()
     info = dict(law=name, device=jax.devices()[0].device_kind, jax=jax.__version__, steps=args.steps)
+    ref = None
     if name != "taylor_ostrowski":
         ref_path = os.path.join(args.out, "taylor_ostrowski.json")
         if not os.path.exists(ref_path):
             raise SystemExit("run --law taylor_ostrowski first (the reference of the gain tuning)")
         ref = json.load(open(ref_path))["exact_median_steps"]
-        trials, _ = sampling.sample(exact, scene, args.tune, seed=args.seed + 1, gains=_with_rate(gains, 1.0))
-        m = _run(name, gains, trials, args.steps, args.block_size)
-        conv = m["outcome"] == outcomes.CONVERGED
-        med1 = float(np.median(m["steps"][conv])) if conv.any() else float("nan")
-        lam = med1 / ref if np.isfinite(med1) else 1.0
-        gains = _with_rate(gains, lam)
-        info.update(k_first=1.0, exact_median_steps_at_k1=med1, k=lam)
-    trials, _ = sampling.sample(exact, scene, args.tune, seed=args.seed + 1, gains=gains)
-    m = _run(name, gains, trials, args.steps, args.block_size)
-    conv = m["outcome"] == outcomes.CONVERGED
-    info.update(
-        exact_median_steps=float(np.median(m["steps"][conv])) if conv.any() else None,
-        exact_converged=float(conv.mean()),
-    )
+    gains, tune_info = tuned_gains(name, ref, scene, args.tune, args.steps, args.seed, args.block_size)
+    info.update(tune_info)
+    med, conv = exact_median_steps(name, gains, scene, args.tune, args.steps, args.seed, args.block_size)
+    info.update(exact_median_steps=med if np.isfinite(med) else None, exact_converged=conv)
     trials, params = sampling.sample(TABLE, scene, args.trials, seed=args.seed, gains=gains)
     table = _run(name, gains, trials, args.steps, args.block_size)
     trials, gparams = sampling.grid(MAP, scene, MAP_X, MAP_Y, args.per_cell, seed=args.seed, gains=gains)
