@@ -11,9 +11,10 @@ features, normalised by ``a_est`` and at an assumed depth Ẑ (a constant of the
 * ``rotation: image``: ``(v, ω) = −λ L̂⁺ e``, classic IBVS (Chaumette & Hutchinson 2006, eqs 3–5)
   at the desired features: at the exact calibration and the true depths its least squares
   reach the Cramér–Rao bound of the image; at the recipe's constant Ẑ they are 3–6× the bound,
-  about 2× in spread and the rest a bias of the wrong depths (docs/estimation.md); and L̂ reads the image's weakest mode, a rotation about
-  the target with the translation that keeps the target in place, through the perspective terms
-  of the interaction matrix, which a wrong ``a_est`` scales: with the paper's set 1 (focal length
+  about 2× in spread and the rest a bias of the wrong depths (docs/estimation.md); and L̂
+  reads the image's weakest mode, a rotation about the target with the translation that keeps
+  the target in place, through the perspective terms of the interaction matrix, which a wrong
+  ``a_est`` scales: with the paper's set 1 (focal length
   5× off, principal point 100 px off) that mode's rate is 0.03λ (docs/robustness.md).
 * ``rotation: h_inf`` (default): the same, plus ``ω −= k_rot vee((M − Mᵀ)/2)`` with
   ``M = a_est⁻¹ H∞ a_est`` from the loop's estimate (:func:`rotation_signal`): the skew part of M

@@ -685,7 +685,8 @@ def random_search(
     seed: int = 0,
 ) -> RandomTrace:
     """The baseline: uniform draws in the box, kept when their margin lies in ``margin_band``
-    (free to compute: no rollout), evaluated forward in batches of ``batch`` until ``budget_s``.
+    (free to compute: no rollout), evaluated forward in batches of ``batch`` until ``budget_s``
+    (at least one batch).
 
     ``margin_band=None`` keeps every draw (plain uniform random search). Draws are made by
     :func:`draw_in_set` in rounds of 64·batch candidates until a batch of kept ones is full.
@@ -701,7 +702,7 @@ def random_search(
     band = (-np.inf, np.inf) if margin_band is None else margin_band
     wall, rollouts, best = [], [], []
     best_v, best_z, best_m, n = -np.inf, np.zeros(len(PARAMS)), np.nan, 0
-    while time.perf_counter() - t0 < budget_s:
+    while not wall or time.perf_counter() - t0 < budget_s:  # at least one batch, whatever the budget
         zb, key = draw_in_set(key, batch, a_true, settings, band=band, per_round=64 * batch)
         v, m, _ = evaluate(zb, plant, scene, base, cfg=cfg, settings=trace_key(settings))
         v = np.asarray(v)

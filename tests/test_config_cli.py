@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 import yaml
 
-from jvs import cli, paper, recipes, stopping
+from jvs import cli, loop, paper, recipes, stopping
 from jvs import config as cfgmod
 
 # jvs experiment configs; configs/certify_*.yaml are `jvs certify` studies (tests/test_certify.py loads them)
@@ -209,10 +209,10 @@ def test_cli_reproduce_modern_is_the_modern_recipe_on_the_papers_noise():
     cli._reproduce_args(parser)
     cfg = cli._reproduce_config(parser.parse_args(["--modern", "--max-steps", "30"]))
     # the modern recipe, the step limit given on top
-    assert cfg.loop == recipes.recipe("modern", horizon={"max_steps": 30})
+    assert cfg.loop == recipes.recipe("modern", horizon={"max_steps": 30}, rollout=loop.Refill())
     assert cfg.trial.noise_px == paper.NOISE_PX
     paper_cfg = cli._reproduce_config(parser.parse_args([]))  # the paper's rule without --modern
-    assert paper_cfg.loop == recipes.RECIPES["paper"]
+    assert paper_cfg.loop == recipes.recipe("paper", rollout=loop.Refill())  # each set runs as a queue
 
 
 def test_a_preset_with_overrides_changes_single_fields():

@@ -294,7 +294,9 @@ def test_jvs_reproduce_handover_runs_the_recipe_on_the_papers_noise():
     cli._reproduce_args(parser)
     cfg = cli._reproduce_config(parser.parse_args(["--handover", "--max-steps", "30"]))
     assert (
-        cfg.loop == recipes.recipe("handover", horizon={"max_steps": 30}) == handover.recipe(horizon={"max_steps": 30})
+        cfg.loop
+        == recipes.recipe("handover", horizon={"max_steps": 30}, rollout=loop.Refill())
+        == handover.recipe(horizon={"max_steps": 30}, rollout=loop.Refill())
     )
     assert cfg.trial.noise_px == paper.NOISE_PX and cfg.loop.law == "handover"
     with pytest.raises(cfgmod.ConfigError, match="--modern, --handover"):
