@@ -1,4 +1,4 @@
-"""Robust gain design (issue 14, item 5): gains of the paper's law (eqs 9–10) that minimise the
+"""Robust gain design: gains of the paper's law (eqs 9–10) that minimise the
 worst share of a convergence objective over a set of calibration errors, by gradients through the
 batched closed loop.
 

@@ -4,7 +4,7 @@ The eight-point F (and the H∞ DLT) need the right singular vector of the small
 of an N × 9 design matrix D. Taking it from the Gram DᵀD (``jvs.linalg.smallest_eigvec_psd``)
 squares D's condition number: with ``κ₈ = σ₁/σ₈`` the computed null vector is off by about
 ``ε κ₈²`` instead of the ``ε κ₈`` of a backward-stable SVD, which loses F entirely at small
-baselines and in float32 (issue 12). Here the null vector comes from D itself:
+baselines and in float32. Here the null vector comes from D itself:
 
 1. a Householder QR of D, ``D = Q R`` (unrolled over the k columns; N static), which is
    backward stable and leaves the k × k triangle R with D's singular values and right singular

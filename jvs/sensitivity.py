@@ -1,4 +1,4 @@
-"""Sensitivity of a worst-case objective to each calibration parameter (issue 14, item 4).
+"""Sensitivity of a worst-case objective to each calibration parameter.
 
 At a calibration error ``z`` (10,), coordinates and units of :data:`jvs.worst_case.PARAMS`, for
 any objective of :data:`jvs.worst_case.OBJECTIVES`:

@@ -1,11 +1,11 @@
-"""The paper's estimator in struct-of-arrays form: the batch as the minor axis (issue 17).
+"""The paper's estimator in struct-of-arrays form: the batch as the minor axis.
 
 :func:`jvs.epipolar.estimate_vanishing` is written for one example and batched with
 ``jax.vmap``, so every small matrix of a batch lies batch-major, ``(B, 24, 9)``, and XLA meets
 thousands of tiny matrices. Here the same arithmetic is written for arrays whose *last* axis is
 the batch: a (3, 3) matrix of a batch is a ``(3, 3, B)`` array, so every matrix entry is a
 contiguous ``(B,)`` vector and each step of the algorithm is an elementwise operation (or a sum
-over a short leading axis) on long vectors, which issue 17 expects XLA to fuse into few kernels
+over a short leading axis) on long vectors, which one might expect XLA to fuse into few kernels
 (measured on the CPU it does not pay overall; see below). The algorithms are those of the
 reference, step for step:
 
@@ -22,7 +22,7 @@ One change of evaluation order that leaves the result unchanged in exact arithme
 squarings of the symmetric inverse-iteration matrices compute the upper triangle and mirror it.
 Sums over the short axes are written as adds of whole slices (:func:`_sum`), not ``reduce``
 ops, and the Householder QR runs through the reference under ``vmap`` over the last axis: both
-for XLA's CPU backend (measured, BENCHMARKS.md session 4, where this form is 2× *slower* than
+for XLA's CPU backend (measured, BENCHMARKS.md, "The struct-of-arrays estimator", where this form is 2× *slower* than
 the reference overall on 2 CPU cores; the GPU is not measured). Results agree with the reference
 to rounding (``tests/test_soa.py``), not bitwise.
 
@@ -56,7 +56,7 @@ def _sum(x, axis=0):
 
     XLA's CPU backend runs a ``reduce`` over a major axis of a batch-last array at scalar speed
     (8 squarings of 9 × 9 matrices: 1023 µs per example against 6.5 µs written as slab adds,
-    2-core CPU, batch 4096; BENCHMARKS.md session 4); adds of whole slices are elementwise and
+    2-core CPU, batch 4096; BENCHMARKS.md, "The struct-of-arrays estimator"); adds of whole slices are elementwise and
     fuse."""
     if isinstance(axis, tuple):
         for ax in sorted(axis, reverse=True):
@@ -211,7 +211,7 @@ def _householder_r(d):
 
     Written batch-last (the whole matrix, a list of rows, or reductions over its rows), XLA's
     CPU backend ran this QR 10–500× slower than the batch-first reference (20 µs per 24 × 9
-    design; 0.2–10 ms batch-last, batch 4096, BENCHMARKS.md session 4), so the reference's
+    design; 0.2–10 ms batch-last, batch 4096, BENCHMARKS.md, "The struct-of-arrays estimator"), so the reference's
     layout is kept for this stage."""
     return jax.vmap(nullspace.householder_r, in_axes=-1, out_axes=-1)(d)
 
