@@ -856,7 +856,7 @@ def run_queue(
         return jax.tree.map(lambda s: jnp.zeros((lead, *s.shape), s.dtype), shape_tree)
 
     prep_s, state_s = jax.eval_shape(start, *first(items))
-    slot_items = jax.tree.map(lambda x: jnp.zeros((slots, *x.shape[1:]), x.dtype), items)
+    slot_items = zeros(first(items), slots)
     c0 = _Queue(
         scene=slot_items[0],
         trial=slot_items[1],
