@@ -293,6 +293,7 @@ def test_mjx_matches_mujoco_c(mjx_arm):
     np.testing.assert_allclose(d.qvel, ctrl * kv / (kv + m.dof_damping), rtol=0.05, atol=0.02)
 
 
+@pytest.mark.slow
 def test_mjx_arm_tracks_twist(mjx_arm):
     start = lie.Pose(lie.so3_exp(f32([0.1, 0.1, 0.0])), f32([0.02, 0.0, -0.45]))
     state = jax.jit(mjx_arm.init)(start)
@@ -308,6 +309,7 @@ def test_mjx_arm_tracks_twist(mjx_arm):
     assert int(mjx_arm.fault(s)) == 0
 
 
+@pytest.mark.slow
 def test_mjx_grad_through_steps(mjx_arm):
     """Reverse-mode AD through MJX steps (limits in the plant, no constraint rows)."""
     state = jax.jit(mjx_arm.init)(lie.Pose(jnp.eye(3, dtype=jnp.float32), f32([0.0, 0.0, -0.5])))
@@ -344,6 +346,7 @@ def test_closed_loop_converges_mount_error(run_kin, kin, scene):
     assert float(r.rot_err_deg) < 0.5 and float(r.trans_err_mm) < 2.0
 
 
+@pytest.mark.slow
 def test_mjx_closed_loop_smoke(mjx_arm, scene):
     cfg = loop.Loop(horizon=loop.Horizon(max_steps=1000, dt=0.01))  # the plant's control period
     trial = loop.make_trial(A_EST_PAPER[1], **START)
@@ -383,6 +386,7 @@ def test_singularity_ends_as_outcome(kin):
     assert float(manip[first]) < float(kin.w_min) <= float(manip[first - 1])
 
 
+@pytest.mark.slow
 def test_grad_through_kinematic_arm_loop(kin, scene):
     cfg = loop.Loop(stop=stopping.PoseStop(d_px=0.0, theta_deg=0.0), horizon=loop.Horizon(max_steps=20))
     trial = loop.make_trial(A_EST_PAPER[1], r_tilde_rotvec=(0.3, 0.3, 0.3), t_tilde=(0.0, 0.06, 0.08), **START)

@@ -17,6 +17,7 @@ sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "experiments"))
 import numpy_baseline as nb  # noqa: E402
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("set_index", [0, 1])
 def test_numpy_baseline_matches_jvs(set_index):
     dtype = jnp.float64 if jax.config.jax_enable_x64 else jnp.float32

@@ -48,6 +48,7 @@ def test_block_tiles_the_batch():
         distributed.block(10, 3, 3)
 
 
+@pytest.mark.slow
 def test_two_processes_merge_to_the_single_process_sweep(tmp_path):
     script = tmp_path / "share.py"
     script.write_text(SCRIPT)

@@ -88,6 +88,7 @@ def f_errors(scene32, noisy_pose_set):
     return _errors(scene32, "vanishing_f", noisy_pose_set)
 
 
+@pytest.mark.slow
 def test_f_constrained_h_inf_beats_the_papers_under_noise(scene32, noisy_pose_set, f_errors):
     err_v, d_v = _errors(scene32, "vanishing", noisy_pose_set)
     err_f, d_f = f_errors
@@ -96,6 +97,7 @@ def test_f_constrained_h_inf_beats_the_papers_under_noise(scene32, noisy_pose_se
     assert np.median(d_f) < 0.7 * np.median(d_v)
 
 
+@pytest.mark.slow
 def test_error_decreases_with_samples_per_edge(scene32, f_errors):
     err_32, _ = _errors(scene32, "vanishing_f", _noisy(scene32, 96, 0.5, 32, seed=11))
     assert np.sqrt(np.mean(err_32**2)) < 0.8 * np.sqrt(np.mean(f_errors[0] ** 2))  # 8 → 32 samples

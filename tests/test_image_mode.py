@@ -38,6 +38,7 @@ def _trial(start_trans=(0.02, -0.01, 0.03)):
     )
 
 
+@pytest.mark.slow
 def test_image_mode_tracks_what_the_ideal_camera_sees(scenes, run):
     """Noise-free, the tracked corners follow the ideal projections (< 0.1 px) and the loop
     moves the same way."""

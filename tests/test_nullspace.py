@@ -236,6 +236,7 @@ def test_f_exact_noise_free_float64(f_fns):
             assert np.abs(np.einsum("ni,ij,nj->n", h1, f[0], h2)).max() < 1e-9
 
 
+@pytest.mark.slow
 def test_f_weights_drop_points():
     rng = np.random.default_rng(10)
     x1, x2, _ = _scene_pixels(rng, 1, 0.03, 0.3)
@@ -250,6 +251,7 @@ def test_f_weights_drop_points():
     assert _sign_free(f_w[None], f_ref[None]).max() < 1e-8
 
 
+@pytest.mark.slow
 def test_sampson_refinement_against_opencv(f_fns):
     """Under 0.5 px noise: the eight-point agrees with OpenCV's FM_8POINT; the Sampson LM
     lowers the Sampson cost below the eight-point's, OpenCV's 8-point and LMEDS, for every pose,

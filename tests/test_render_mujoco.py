@@ -54,6 +54,7 @@ def compared(scene, backend):
     return image_mujoco.compare(scene, image_mujoco.poses(scene, 1), backend)
 
 
+@pytest.mark.slow
 def test_mujoco_and_jvs_images_track_to_the_same_corners(compared):
     r = compared
     assert all(r["valid_jvs"]) and all(r["valid_mujoco"])

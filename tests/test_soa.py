@@ -17,6 +17,10 @@ from jvs import camera as cam
 from jvs import epipolar as ep
 from jvs import lie, nullspace, soa
 
+# The struct-of-arrays estimator is not on the loop's path (BENCHMARKS.md): its equivalence checks
+# compile both forms at two dtypes, so they run with the slow tier.
+pytestmark = pytest.mark.slow
+
 KEY = jax.random.PRNGKey(0)
 N = 48
 

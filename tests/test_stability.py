@@ -109,6 +109,7 @@ Z_FINDING = (
 )
 
 
+@pytest.mark.slow
 def test_rising_lyapunov_inside_the_bound_is_the_discrete_step():
     """L rises at dt = 0.04 s although γ is below the eq-14 bound; the continuous L̇ is negative at
     every visited state, and the discrete growth shrinks ∝ dt (0.149 /s at 0.04 s, 0.032 at 0.01):

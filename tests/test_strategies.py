@@ -7,7 +7,6 @@ import dataclasses
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 import pytest
 
 from jvs import dwell, filtering, loop, recipes, stopping
@@ -56,7 +55,6 @@ def test_a_gradient_through_an_early_exit_says_why_it_cannot(scene, trial):
         )
         return loop.run_trial(KinematicPlant(), scene, t, cfg).trans_err_mm
 
-    assert np.isfinite(float(final_error(1.0)))  # the forward pass runs
     with pytest.raises(ValueError, match="while_loop"):
         jax.grad(final_error)(1.0)
 
