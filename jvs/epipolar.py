@@ -28,14 +28,12 @@ goal image's rays and vanishing points).
 from __future__ import annotations
 
 import dataclasses
-import functools
 from collections.abc import Callable
 from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 
-from jvs import batch_last as bl
 from jvs import camera as cam
 from jvs import lie, linalg
 from jvs.fundamental import fundamental_matrix  # the eight-point F, on the design matrix itself
@@ -431,11 +429,6 @@ def _conditioned_lines(samples: jax.Array, conditioner: jax.Array) -> jax.Array:
 def vanishing_points(samples: jax.Array, lines_by_direction, conditioner: jax.Array) -> jax.Array:
     """Fit a line to each edge's samples and intersect each direction's lines.
 
-    One example's arithmetic is :func:`vanishing_points_one`. Under ``jax.vmap`` the batch runs
-    as :func:`vanishing_points_batch_last` (the same algorithm on arrays whose last axis is the
-    batch, 2–3× faster on the CPU, equal to rounding: ``tests/test_epipolar.py``); derivatives go
-    through :func:`vanishing_points_one`, so a gradient's forward values are the per-example ones.
-
     Args:
       samples: (E, S, 2) pixel samples along each edge.
       lines_by_direction: (K, L) static indices of the edges of each direction.
@@ -445,85 +438,10 @@ def vanishing_points(samples: jax.Array, lines_by_direction, conditioner: jax.Ar
     Returns:
       (K, 3) unit homogeneous vanishing points in pixel coordinates.
     """
-    lines = tuple(tuple(int(e) for e in row) for row in lines_by_direction)
-    return _batched_vanishing_points(lines)(samples, conditioner)
-
-
-def vanishing_points_one(samples: jax.Array, lines_by_direction, conditioner: jax.Array) -> jax.Array:
-    """:func:`vanishing_points` for one example: (E, S, 2) samples → (K, 3) vanishing points."""
     lines = _conditioned_lines(samples, conditioner)  # (E, 3) in conditioned coordinates
     idx = jnp.asarray(lines_by_direction)
     v_cond = jax.vmap(vanishing_point)(lines[idx])  # (K, 3)
     return lie.normalize(v_cond @ linalg.inv3(conditioner).T)
-
-
-@functools.cache
-def _batched_vanishing_points(lines_by_direction: tuple[tuple[int, ...], ...]):
-    """:func:`vanishing_points_one` whose ``vmap`` is :func:`vanishing_points_batch_last` and whose
-    derivative is :func:`vanishing_points_one`'s (``custom_vmap`` has no differentiation rule)."""
-
-    def one(samples, conditioner):
-        return vanishing_points_one(samples, lines_by_direction, conditioner)
-
-    @jax.custom_batching.custom_vmap
-    def batched(samples, conditioner):
-        return one(samples, conditioner)
-
-    @batched.def_vmap
-    def _rule(axis_size, in_batched, samples, conditioner):
-        samples_b, cond_b = in_batched
-        samples = samples if samples_b else jnp.broadcast_to(samples, (axis_size, *samples.shape))
-        conditioner = conditioner if cond_b else jnp.broadcast_to(conditioner, (axis_size, *conditioner.shape))
-        cond_last = jnp.moveaxis(conditioner, 0, -1)  # (3, 3, B)
-        v = vanishing_points_batch_last(
-            jnp.moveaxis(samples, 0, -1), lines_by_direction, cond_last, bl.inv3(cond_last)
-        )  # (K, 3, B)
-        return jnp.moveaxis(v, -1, 0), True
-
-    @jax.custom_jvp
-    def vps(samples, conditioner):
-        return batched(samples, conditioner)
-
-    @vps.defjvp
-    def _jvp(primals, tangents):
-        return jax.jvp(one, primals, tangents)
-
-    return vps
-
-
-def vanishing_points_batch_last(samples, lines_by_direction, conditioner, conditioner_inv):
-    """(K, 3, B) unit vanishing points in pixels: :func:`vanishing_points_one` on a batch-last batch.
-
-    Args:
-      samples: (E, S, 2, B) pixel samples along each edge.
-      lines_by_direction: static (K, L) edge indices of each direction.
-      conditioner: (3, 3, B) affine conditioning (``a_est⁻¹``); conditioner_inv its inverse.
-    """
-    pts = (
-        bl.slab_sum(conditioner[None, None, :2, :2] * samples[:, :, None, :, :], axis=3)
-        + conditioner[None, None, :2, 2]
-    )
-    c = bl.slab_mean(pts, axis=1)  # (E, 2, B)
-    d = pts - c[:, None]
-    sxx = bl.slab_mean(d[:, :, 0] ** 2, axis=1)
-    syy = bl.slab_mean(d[:, :, 1] ** 2, axis=1)
-    sxy = bl.slab_mean(d[:, :, 0] * d[:, :, 1], axis=1)
-    half_diff = 0.5 * (sxx - syy)
-    lam = 0.5 * (sxx + syy) - jnp.sqrt(half_diff**2 + sxy**2)
-    n1 = jnp.stack([sxy, lam - sxx])
-    n2 = jnp.stack([lam - syy, sxy])
-    normal = bl.normalize0(jnp.where(bl.slab_sum(n1 * n1, 0) >= bl.slab_sum(n2 * n2, 0), n1, n2))  # (2, E, B)
-    lines = jnp.stack([normal[0], normal[1], -(normal[0] * c[:, 0] + normal[1] * c[:, 1])])  # (3, E, B)
-    idx = jnp.asarray(lines_by_direction)
-    lk = bl.normalize0(lines[:, idx])  # (3, K, L, B)
-    g = bl.slab_sum(lk[:, None] * lk[None, :], axis=3)  # (3, 3, K, B)
-    adj = jnp.stack([bl.cross(g[1], g[2]), bl.cross(g[2], g[0]), bl.cross(g[0], g[1])])
-    x = bl.pick(adj, bl.argmax0(bl.slab_sum(adj * adj, axis=1)))
-    for _ in range(2):
-        x = bl.normalize0(bl.mv(adj, x))
-    # v_cond @ inv(conditioner).T, per point: (K, 3, B)
-    v = bl.slab_sum(conditioner_inv[:, :, None] * x[None], axis=1)  # (3, K, B)
-    return bl.swap01(bl.normalize0(v))
 
 
 def _line_fits(samples: jax.Array, conditioner: jax.Array):

@@ -263,42 +263,6 @@ def test_fit_line_and_vanishing_point_exact():
     assert abs(v[0] * d[1] - v[1] * d[0]) < 1e-12
 
 
-@pytest.mark.parametrize("dtype, tol", [(jnp.float64, 1e-12), (jnp.float32, 2e-5)])
-def test_batched_vanishing_points_are_the_per_example_ones(scene64, scene32, dtype, tol):
-    """Under vmap the stage runs batch-last: equal to the per-example arithmetic to rounding, with
-    a shared (unbatched) conditioner too, and its gradient is the per-example one's."""
-    scene = scene64 if dtype == jnp.float64 else scene32
-    tg, n = scene.target, 16
-    rv = jnp.asarray(np.random.default_rng(5).normal(size=(n, 3)) * 0.15, dtype)
-
-    def edge_samples(key, r):
-        pose = scene.goal_camera.compose(lie.Pose(lie.so3_exp(r), jnp.zeros(3, dtype)))
-        sigma = jnp.asarray(0.3, dtype)
-        return cam.observe(scene.camera, pose, tg.corners, tg.edge_samples(8), key, sigma).edge_samples
-
-    samples = jax.jit(jax.vmap(edge_samples))(jax.random.split(jax.random.PRNGKey(0), n), rv)
-    conds = (
-        jnp.broadcast_to(lie.inv3(scene.camera.a), (n, 3, 3)) * jnp.linspace(0.9, 1.1, n, dtype=dtype)[:, None, None]
-    )
-    conds = conds.at[:, 2].set(jnp.asarray([0.0, 0.0, 1.0], dtype))
-    lines = tg.lines_by_direction
-    batched = jax.jit(jax.vmap(lambda s, c: ep.vanishing_points(s, lines, c)))(samples, conds)
-    one_by_one = np.stack([np.asarray(ep.vanishing_points_one(samples[i], lines, conds[i])) for i in range(n)])
-    np.testing.assert_allclose(np.asarray(batched), one_by_one, atol=tol)
-    shared = jax.jit(jax.vmap(lambda s: ep.vanishing_points(s, lines, conds[0])))(samples)
-    np.testing.assert_allclose(
-        np.asarray(shared)[3], np.asarray(ep.vanishing_points_one(samples[3], lines, conds[0])), atol=tol
-    )
-
-    def total(fn, s):
-        return jnp.sum(jax.vmap(lambda x, c: fn(x, lines, c))(s, conds)[..., 0])
-
-    g = jax.grad(lambda s: total(ep.vanishing_points, s))(samples)
-    g_one = jax.grad(lambda s: total(ep.vanishing_points_one, s))(samples)
-    assert float(jnp.max(jnp.abs(g))) > 0
-    np.testing.assert_allclose(np.asarray(g), np.asarray(g_one), rtol=1e-6, atol=tol)
-
-
 def _h_inf_case(rng, a):
     """Directions some of which are parallel to the image plane in one or both frames."""
     r = Rotation.from_rotvec([0.0, 0.0, 0.4]).as_matrix() @ Rotation.from_rotvec([0.05, -0.02, 0.0]).as_matrix()

@@ -13,7 +13,7 @@ ROOT = os.path.join(os.path.dirname(__file__), "..", "jvs")
 
 #: top to bottom; a module may import from its own layer and those before it
 LAYERS = [
-    ("core", {"outcomes", "lie", "linalg", "batch_last", "optim"}),
+    ("core", {"outcomes", "lie", "linalg", "optim"}),
     ("sensing", {"camera", "targets", "render", "tracking", "calibfiles"}),
     ("vision", {"homography", "nullspace", "fundamental", "epipolar", "soa"}),
     ("estimate over time", {"stopping", "filtering", "dwell", "stability"}),
