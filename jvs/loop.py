@@ -902,16 +902,21 @@ def run_queue(
         out = jax.lax.cond(jnp.any(ended), write, lambda out: out, c.out)
         return c._replace(state=state, i=i, index=jnp.where(ended, q, c.index), out=out)
 
-    def body(c: _Queue) -> _Queue:
+    def stepping(c: _Queue):  # until min(k, waiting) slots are free for waiting trials, or all ended
         free = jnp.sum(c.index >= q, dtype=jnp.int32)
         waiting = n - c.next
-        start_now = (waiting > 0) & (free >= jnp.minimum(jnp.int32(k), waiting))
-        return jax.lax.cond(start_now, refill, run_step, c)
+        return jnp.where(waiting > 0, free < jnp.minimum(jnp.int32(k), waiting), jnp.any(c.index < q))
 
-    def running(c: _Queue):
+    def phase(c: _Queue) -> _Queue:  # refill, then step all slots until the next refill is due
+        # Two nested loops rather than one loop around a cond(refill, step): the slots' trials,
+        # scenes and contexts pass through the inner loop unchanged, where a cond's branches
+        # would return copies of the whole carry every step (2x the cost per slot-step, measured).
+        return jax.lax.while_loop(stepping, run_step, refill(c))
+
+    def running(c: _Queue):  # on entry to a phase, a refill is always due (see stepping)
         return (c.next < n) | jnp.any(c.index < q)
 
-    return jax.lax.while_loop(running, body, c0).out
+    return jax.lax.while_loop(running, phase, c0).out
 
 
 # --------------------------------------------------------------------------- conveniences
