@@ -18,8 +18,9 @@ reports:
   box, replayed with ``jvs run``'s own machinery from the ``jvs run`` config it is written as;
 * a one-line verdict: which law to use, and the σ margin.
 
-:func:`certify` is the library call (a :class:`Study` in, a :class:`Report` out); ``jvs certify
-CONFIG`` (:mod:`jvs.cli_certify`) reads the study from YAML and writes the run folder.
+:func:`certify` is the library call (a :class:`Study` in, a :class:`jvs.report.Report` out); ``jvs
+certify CONFIG`` (:mod:`jvs.cli.certify`) reads the study from YAML and writes the run folder
+(:func:`jvs.report.write`).
 
 Every place that builds a loop is :func:`_loop_for`; every batch runs :func:`jvs.loop.run_trial`
 vmapped over the draws, each with its own true camera (the scene's intrinsics are per draw).
@@ -40,7 +41,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jvs import calibfiles, outcomes
+from jvs import calibfiles, outcomes, report
 
 #: the laws a study may ask for: certify's name -> what it runs (:func:`_loop_for`)
 LAWS = {
@@ -740,70 +741,66 @@ def _run_draws(plant, scene, a_true, trials, cfg, block: int, progress, label: s
 # --------------------------------------------------------------------------- the report
 
 
-@dataclasses.dataclass
-class Report:
-    """What :func:`certify` returns.
-
-    Attributes:
-      summary: plain numbers (JSON-ready): the calibration, the study, per law the shares,
-        errors, times, Theorem 1, the scale sweep, the worst draw; and the verdict.
-      arrays: name -> numpy array (per law: ``<law>.outcome``, ``.steps``, ``.rot_err_deg``,
-        ``.trans_err_mm``; ``margin``, ``sigmas``, ``d_intrinsics``, ``d_rot``, ``d_trans`` of the
-        draws; ``<law>.scale_share`` ...).
-      figures: name -> matplotlib Figure (``share_vs_scale``, ``errors``).
-      markdown: the report.
-      worst: law -> the ``jvs run`` config (a dict) of its worst draw.
-      verdict: one line.
-    """
-
-    summary: dict
-    arrays: dict
-    figures: dict
-    markdown: str
-    worst: dict
-    verdict: str
-
-    def write(self, out_dir: str) -> list[str]:
-        """Write summary.json, report.md, draws.npz, the figures and ``worst_<law>/config.yaml``."""
-        import json
-
-        import yaml
-
-        os.makedirs(out_dir, exist_ok=True)
-        written = []
-        for name, fig in self.figures.items():
-            path = os.path.join(out_dir, f"{name}.png")
-            fig.savefig(path, dpi=120, bbox_inches="tight")
-            written.append(path)
-        for law, cfg in self.worst.items():
-            d = os.path.join(out_dir, f"worst_{law}")
-            os.makedirs(d, exist_ok=True)
-            with open(os.path.join(d, "config.yaml"), "w") as f:
-                yaml.safe_dump(_plain(cfg), f, sort_keys=False)
-            written.append(os.path.join(d, "config.yaml"))
-        np.savez(os.path.join(out_dir, "draws.npz"), **self.arrays)
-        with open(os.path.join(out_dir, "summary.json"), "w") as f:
-            json.dump(_plain(self.summary, json_safe=True), f, indent=2, allow_nan=False)
-        with open(os.path.join(out_dir, "report.md"), "w") as f:
-            f.write(self.markdown)
-        return written + [os.path.join(out_dir, n) for n in ("draws.npz", "summary.json", "report.md")]
+def _figure(fig, name: str) -> report.Figure:
+    """A matplotlib figure of the report, saved as ``NAME.png`` when the report is written."""
+    return report.Figure(
+        (f"{name}.png",), lambda d: fig.savefig(os.path.join(d, f"{name}.png"), dpi=120, bbox_inches="tight")
+    )
 
 
-def _plain(v, json_safe: bool = False):
-    if isinstance(v, dict):
-        return {str(k): _plain(x, json_safe) for k, x in v.items()}
-    if isinstance(v, (list, tuple)):
-        return [_plain(x, json_safe) for x in v]
-    if isinstance(v, np.ndarray):
-        return _plain(v.tolist(), json_safe)
-    if isinstance(v, (np.floating, float)):
-        v = float(v)
-        return None if json_safe and not math.isfinite(v) else v
-    if isinstance(v, (np.integer,)):
-        return int(v)
-    if isinstance(v, np.bool_):
-        return bool(v)
-    return v
+def study_dict(study: Study) -> dict:
+    """The resolved study as plain data (the run folder's ``config.yaml``; ``jvs certify`` runs it
+    again): the calibration files, their uncertainty and every section, defaults spelled out."""
+    c, h = study.camera, study.hand_eye
+    d = dict(
+        command="certify",
+        camera=dict(file=os.path.abspath(c.source), std_px=[float(x) for x in c.std]),
+        hand_eye=dict(
+            camera_in_tool=[[float(v) for v in row] for row in h.matrix()],
+            rotation_std_deg=[float(x) for x in np.rad2deg(h.rot_std_rad)],
+            translation_std_mm=[float(x) for x in 1e3 * h.trans_std_m],
+        ),
+        target=dict(study.target),
+    )
+    if np.any(c.cov != np.diag(np.diag(c.cov))):  # correlated: the whole covariance
+        d["camera"] = dict(file=os.path.abspath(c.source), covariance_px2=[[float(v) for v in row] for row in c.cov])
+    for name in ("plant", "study", "worst_case", "output"):
+        sec = getattr(study, name)
+        d[name] = {f.name: report.plain(getattr(sec, f.name)) for f in dataclasses.fields(sec)}
+    assert set(d) - {"command"} <= set(SECTIONS)
+    return d
+
+
+def prepare_out(out: str, force: bool) -> None:
+    """Refuse a non-empty folder that does not hold a ``jvs certify`` run, unless ``force``
+    (:class:`StudyError`); otherwise remove what an earlier certificate wrote there."""
+    import glob
+    import shutil
+
+    import yaml
+
+    if os.path.exists(out) and not os.path.isdir(out):
+        raise StudyError(f"output.dir: {out!r} is a file, not a folder")
+    if os.path.isdir(out) and os.listdir(out):
+        old = None
+        try:
+            with open(os.path.join(out, "config.yaml")) as f:
+                old = yaml.safe_load(f)
+        except (OSError, yaml.YAMLError):
+            old = None
+        if not (isinstance(old, dict) and old.get("command") == "certify") and not force:
+            raise StudyError(
+                f"output.dir: {out!r} is not empty and holds no `jvs certify` run; use another --out, or --force"
+            )
+        for pattern in ("config.yaml", "summary.json", "report.md", "*.png", "draws.npz"):
+            for f in glob.glob(os.path.join(out, pattern)):
+                os.remove(f)
+        for d in glob.glob(os.path.join(out, "worst_*")):
+            shutil.rmtree(d, ignore_errors=True)
+    try:
+        os.makedirs(out, exist_ok=True)
+    except OSError as e:
+        raise StudyError(f"output.dir: cannot write to {out!r}: {e.strerror or e}") from None
 
 
 def _law_stats(study: Study, res: dict, dt: float) -> dict:
@@ -1172,7 +1169,7 @@ def _margins(a_true, a_est, r_tilde):
     return jax.vmap(lambda a, r: stability.theorem1_margin(a, a_est, r))(a_true, r_tilde)
 
 
-def certify(study: Study, progress: Callable[[str], None] | None = None, command: str | None = None) -> Report:
+def certify(study: Study, progress: Callable[[str], None] | None = None, command: str | None = None) -> report.Report:
     """Run the certificate of a :class:`Study` (see the module docstring).
 
     Args:
@@ -1181,7 +1178,13 @@ def certify(study: Study, progress: Callable[[str], None] | None = None, command
       command: the command line that runs it, for the report.
 
     Returns:
-      :class:`Report`.
+      The report of ``jvs certify`` (:class:`jvs.report.Report`): ``summary`` (per law the shares,
+      errors, times, Theorem 1, the scale sweep, the worst draw; the ``verdict`` line and the
+      ``recommended_law``), ``draws.npz`` (per law ``<law>.outcome``, ``.steps``,
+      ``.rot_err_deg``, ``.trans_err_mm``, ``<law>.scale_<s>.…``; ``margin``, ``sigmas``,
+      ``d_intrinsics``, ``d_rot``, ``d_trans``, the starts), the figures ``share_vs_scale.png``
+      and ``errors.png``, the markdown, the study as ``config.yaml`` (:func:`study_dict`) and per
+      searched law the child ``worst_<law>`` holding the worst draw as a ``jvs run`` config.
     """
     from jvs.plants import arms
 
@@ -1325,4 +1328,12 @@ def certify(study: Study, progress: Callable[[str], None] | None = None, command
         worst_cfgs[name] = cfg_dict
     figures = _figures(summary, arrays, study) if study.output.figures else {}
     md = _markdown(summary, study, figures, command)
-    return Report(summary=summary, arrays=arrays, figures=figures, markdown=md, worst=worst_cfgs, verdict=verdict)
+    return report.Report(
+        command="certify",
+        summary=summary,
+        markdown=md,
+        config=study_dict(study),
+        arrays={"draws.npz": arrays},
+        figures=tuple(_figure(fig, name) for name, fig in figures.items()),
+        children={f"worst_{law}": report.Report(command="run", config=c) for law, c in worst_cfgs.items()},
+    )

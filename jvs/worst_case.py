@@ -44,7 +44,7 @@ import numpy as np
 import optax
 
 from jvs import camera as cam
-from jvs import lie, loop, optim, sampling, stability, stopping
+from jvs import lie, loop, optim, outcomes, sampling, stability, stopping
 from jvs.outcomes import Outcome
 from jvs.plants.base import Plant
 
@@ -735,6 +735,24 @@ def replay(
     long = cfg.with_horizon(cfg.max_steps * horizon_factor, rollout=loop.Scan()).with_trajectory()
     trial = dataclasses.replace(base, calibration=calibration_of(jnp.asarray(z, scene.camera.a.dtype), scene.camera.a))
     return jax.jit(loop.run_trial)(plant, scene, trial, long)
+
+
+def ranked_starts(res: SearchResult) -> list[dict]:
+    """The starts of a search, worst first (a non-finite value last): each its ``value``,
+    Theorem 1 ``margin``, ``outcome`` name, ``failed`` (the trial lost its features and froze
+    there: its value is not a convergence error) and the point, one entry per name of :data:`PARAMS`."""
+    value = np.asarray(res.value)
+    order = np.argsort(-np.where(np.isfinite(value), value, -np.inf))
+    return [
+        dict(
+            value=float(res.value[i]),
+            margin=float(res.margin[i]),
+            outcome=outcomes.NAMES[int(res.outcome[i])],
+            failed=int(res.outcome[i]) != Outcome.TIMEOUT,
+            **{name: float(res.z[i, j]) for j, name in enumerate(PARAMS)},
+        )
+        for i in order
+    ]
 
 
 def gamma_bound_of(z, scene: loop.Scene, gains) -> jax.Array:

@@ -19,7 +19,7 @@ import numpy as np
 import pytest
 import yaml
 
-from jvs import calibfiles, certify, cli, config, control, lie, loop, outcomes, stability
+from jvs import calibfiles, certify, cli, config, control, lie, loop, outcomes, report, stability
 from jvs import camera as cam
 from jvs.plants.kinematic import KinematicPlant
 
@@ -68,8 +68,8 @@ def test_share_against_direct_run_batch(made):
     nominal belief in the trial) gives the certificate's outcomes, errors and so its shares."""
     study, rep, _ = made
     draws = calibfiles.draw_calibrations(study.camera, study.hand_eye, N, seed=SEED)
-    np.testing.assert_array_equal(rep.arrays["d_intrinsics"], draws.d_intrinsics)
-    np.testing.assert_array_equal(rep.arrays["d_rot"], draws.d_rot)
+    np.testing.assert_array_equal(rep.arrays["draws.npz"]["d_intrinsics"], draws.d_intrinsics)
+    np.testing.assert_array_equal(rep.arrays["draws.npz"]["d_rot"], draws.d_rot)
     ll = certify._loop_for("ibvs", 0.0, 150, 0.04, 4, True, 20)
     dt = jnp.float32
     target = calibfiles.target_from_spec(study.target, dtype=dt)
@@ -87,8 +87,8 @@ def test_share_against_direct_run_batch(made):
                 jnp.asarray(draws.t_tilde[i], dt)[None],
             ),
             start=lie.Pose(
-                lie.so3_exp(jnp.asarray(rep.arrays["start_rotvec"][i], dt))[None],
-                jnp.asarray(rep.arrays["start_trans"][i], dt)[None],
+                lie.so3_exp(jnp.asarray(rep.arrays["draws.npz"]["start_rotvec"][i], dt))[None],
+                jnp.asarray(rep.arrays["draws.npz"]["start_trans"][i], dt)[None],
             ),
             noise_px=jnp.zeros((1,), dt),
             key=jax.random.PRNGKey(1_000_000 * SEED + i)[None],
@@ -98,12 +98,12 @@ def test_share_against_direct_run_batch(made):
         for k in got:
             got[k].append(np.asarray(getattr(res, k))[0])
     got = {k: np.asarray(v) for k, v in got.items()}
-    np.testing.assert_array_equal(got["outcome"], rep.arrays["ibvs.outcome"])
-    np.testing.assert_array_equal(got["steps"], rep.arrays["ibvs.steps"])
+    np.testing.assert_array_equal(got["outcome"], rep.arrays["draws.npz"]["ibvs.outcome"])
+    np.testing.assert_array_equal(got["steps"], rep.arrays["draws.npz"]["ibvs.steps"])
     np.testing.assert_allclose(
-        got["rot_err_deg"], rep.arrays["ibvs.rot_err_deg"], rtol=1e-4, atol=1e-4
+        got["rot_err_deg"], rep.arrays["draws.npz"]["ibvs.rot_err_deg"], rtol=1e-4, atol=1e-4
     )  # float32, batch 16 against 1
-    np.testing.assert_allclose(got["trans_err_mm"], rep.arrays["ibvs.trans_err_mm"], rtol=1e-4, atol=1e-3)
+    np.testing.assert_allclose(got["trans_err_mm"], rep.arrays["draws.npz"]["ibvs.trans_err_mm"], rtol=1e-4, atol=1e-3)
     within = (got["outcome"] == outcomes.CONVERGED) & (got["rot_err_deg"] <= 0.3) & (got["trans_err_mm"] <= 3.0)
     s = rep.summary["laws"]["ibvs"]["within_tolerance"]
     assert s["k"] == int(within.sum()) and s["n"] == N
@@ -129,7 +129,7 @@ def test_theorem1_and_scales(made):
     rows = rep.summary["laws"]["ibvs"]["scales"]
     assert [r["scale"] for r in rows] == [1.0, 16.0]
     assert rows[0]["share"] == rep.summary["laws"]["ibvs"]["within_tolerance"]["share"]  # scale 1 is the main run
-    big = {k: rep.arrays[f"ibvs.scale_16.{k}"] for k in ("outcome", "rot_err_deg", "trans_err_mm")}
+    big = {k: rep.arrays["draws.npz"][f"ibvs.scale_16.{k}"] for k in ("outcome", "rot_err_deg", "trans_err_mm")}
     k16 = int(
         np.sum((big["outcome"] == outcomes.CONVERGED) & (big["rot_err_deg"] <= 0.3) & (big["trans_err_mm"] <= 3.0))
     )
@@ -141,7 +141,7 @@ def test_theorem1_and_scales(made):
     assert "8 target corners" in rep.summary["laws"]["paper"]["reason"]
     assert rep.summary["recommended_law"] == "ibvs"
     share = rep.summary["laws"]["ibvs"]["within_tolerance"]["share"]
-    assert rep.verdict.startswith("Use ibvs:" if share >= 0.99 else "No asked law reaches 99 %")
+    assert rep.summary["verdict"].startswith("Use ibvs:" if share >= 0.99 else "No asked law reaches 99 %")
 
 
 def test_worst_case_replayable(made):
@@ -160,7 +160,7 @@ def test_worst_case_replayable(made):
     np.testing.assert_allclose(np.asarray(cfg.trial.a_est), study.camera.a)  # the controller's belief
     assert cfg.camera.fx == pytest.approx(study.camera.a[0, 0] * math.exp(-z["log_fx_scale"]), rel=1e-6)
     assert cfg.loop.law == "ibvs" and cfg.control["depth"] == "desired"
-    assert on_disk == certify._plain(rep.worst["ibvs"])
+    assert on_disk == report.plain(rep.children["worst_ibvs"].config)
     assert w["replay"]["outcome"] in outcomes.NAMES
 
 
@@ -170,11 +170,11 @@ def test_run_folder(made):
         assert os.path.getsize(os.path.join(out, name)) > 0, name
     with open(os.path.join(out, "summary.json")) as f:
         s = json.load(f)
-    assert s["verdict"] == rep.verdict
+    assert s["verdict"] == rep.summary["verdict"]
     md = open(os.path.join(out, "report.md")).read()
-    assert rep.verdict in md and "| ibvs (`ibvs`) |" in md and "| paper | not applicable" in md
+    assert rep.summary["verdict"] in md and "| ibvs (`ibvs`) |" in md and "| paper | not applicable" in md
     npz = np.load(os.path.join(out, "draws.npz"))
-    np.testing.assert_array_equal(npz["ibvs.outcome"], rep.arrays["ibvs.outcome"])
+    np.testing.assert_array_equal(npz["ibvs.outcome"], rep.arrays["draws.npz"]["ibvs.outcome"])
 
 
 def test_command(made, tmp_path):

@@ -206,12 +206,12 @@ def test_cli_reproduce_modern_is_the_modern_recipe_on_the_papers_noise():
     import argparse
 
     parser = argparse.ArgumentParser()
-    cli._reproduce_args(parser)
-    cfg = cli._reproduce_config(parser.parse_args(["--modern", "--max-steps", "30"]))
+    cli.reproduce.add_arguments(parser)
+    cfg = cli.reproduce.config_of(parser.parse_args(["--modern", "--max-steps", "30"]))
     # the modern recipe, the step limit given on top
     assert cfg.loop == recipes.recipe("modern", horizon={"max_steps": 30}, rollout=loop.Refill())
     assert cfg.trial.noise_px == paper.NOISE_PX
-    paper_cfg = cli._reproduce_config(parser.parse_args([]))  # the paper's rule without --modern
+    paper_cfg = cli.reproduce.config_of(parser.parse_args([]))  # the paper's rule without --modern
     assert paper_cfg.loop == recipes.recipe("paper", rollout=loop.Refill())  # each set runs as a queue
 
 

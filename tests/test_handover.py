@@ -291,8 +291,8 @@ def test_jvs_reproduce_handover_runs_the_recipe_on_the_papers_noise():
     from jvs import cli, paper, recipes
 
     parser = argparse.ArgumentParser()
-    cli._reproduce_args(parser)
-    cfg = cli._reproduce_config(parser.parse_args(["--handover", "--max-steps", "30"]))
+    cli.reproduce.add_arguments(parser)
+    cfg = cli.reproduce.config_of(parser.parse_args(["--handover", "--max-steps", "30"]))
     assert (
         cfg.loop
         == recipes.recipe("handover", horizon={"max_steps": 30}, rollout=loop.Refill())
@@ -300,4 +300,4 @@ def test_jvs_reproduce_handover_runs_the_recipe_on_the_papers_noise():
     )
     assert cfg.trial.noise_px == paper.NOISE_PX and cfg.loop.law == "handover"
     with pytest.raises(cfgmod.ConfigError, match="--modern, --handover"):
-        cli._reproduce_config(parser.parse_args(["--handover", "--modern"]))
+        cli.reproduce.config_of(parser.parse_args(["--handover", "--modern"]))

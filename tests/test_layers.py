@@ -34,10 +34,11 @@ LAYERS = [
             "sensitivity",
             "design",
             "paper",
-            "certify",
         },
     ),
-    ("app", {"config", "plotting", "certify", "cli", "cli_certify"}),
+    # config in, report out: the configs, figures, the report and its writer, the studies of the commands
+    ("app", {"config", "plotting", "report", "certify", "studies"}),
+    ("commands", {"cli"}),  # jvs.cli and its command modules: parse, load, call a study, write, print
 ]
 LAYER_OF = {m: i for i, (_, mods) in enumerate(LAYERS) for m in mods}
 

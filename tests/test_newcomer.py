@@ -92,7 +92,7 @@ def test_interrupt_is_one_line(monkeypatch, tmp_path, capsys):
     def boom(args):
         raise KeyboardInterrupt
 
-    monkeypatch.setitem(cli.COMMANDS, "sweep", cli.Command("sweep", "x", cli._config_args, boom))
+    monkeypatch.setitem(cli.COMMANDS, "sweep", cli.Command("sweep", "x", cli.common.config_args, boom))
     assert cli.main(["sweep", _tiny(tmp_path)]) == 130
     assert capsys.readouterr().err.strip() == "jvs sweep: interrupted; rerun the same command to resume"
 

@@ -24,6 +24,8 @@ import yaml
 from jvs import cli, loop, outcomes, plotting, stopping
 from jvs import config as cfgmod
 from jvs import sweep as sweep_mod
+from jvs.studies import compare as compare_study
+from jvs.studies import run as run_study
 
 ROOT = os.path.join(os.path.dirname(__file__), "..")
 
@@ -201,7 +203,7 @@ def test_an_empty_config_prints_a_command_that_runs(tmp_path, capsys):
     empty = tmp_path / "empty.yaml"
     empty.write_text("")
     args = cli.argparse.Namespace(config=str(empty), overrides=[], out=None)
-    cli._load(args, "run")
+    cli.common.load(args, "run")
     printed = _printed_commands(capsys.readouterr().err)
     assert printed == [["config", "--for", "run"]]
     res = _jvs(printed[0], tmp_path, str(tmp_path / "cache"))
@@ -251,15 +253,15 @@ def test_a_block_larger_than_the_batch_is_capped_and_a_block_too_large_is_refuse
 
 def test_compare_estimators_per_law():
     laws = ["taylor_ostrowski", "ibvs", "pbvs"]
-    assert cli._compare_estimators(laws, None, "essential") == {
+    assert compare_study.compare_estimators(laws, None, "essential") == {
         "taylor_ostrowski": "vanishing",
         "ibvs": None,
         "pbvs": "essential",
     }
-    got = cli._compare_estimators(laws, "taylor_ostrowski=vanishing_f", "essential")
+    got = compare_study.compare_estimators(laws, "taylor_ostrowski=vanishing_f", "essential")
     assert got["taylor_ostrowski"] == "vanishing_f"
     with pytest.raises(cfgmod.ConfigError, match="^--estimators"):
-        cli._compare_estimators(laws, "pbvs=nonsense", "essential")
+        compare_study.compare_estimators(laws, "pbvs=nonsense", "essential")
 
 
 def test_compare_states_each_law_s_estimator_and_draws_a_figure(tmp_path):
@@ -385,14 +387,14 @@ def test_a_goal_image_the_tracker_loses_has_its_own_message(monkeypatch):
     image = cfgmod.build(cfgmod.from_dict({"camera": {"mode": "image"}}))
     ideal = cfgmod.build(cfgmod.from_dict({}))
     lost = types.SimpleNamespace(outcome=int(outcomes.FEATURE_LOST), steps=0)
-    monkeypatch.setattr(cli, "_goal_image_valid", lambda setup, trial: False)
-    assert "goal image" in cli._why(image, None, lost, hidden=False)
-    assert cli._why(image, None, lost, hidden=True).startswith("the camera at the start")
-    assert "goal image" not in cli._why(ideal, None, lost, hidden=False)  # only image mode tracks it
-    monkeypatch.setattr(cli, "_goal_image_valid", lambda setup, trial: True)
-    assert "goal image" not in cli._why(image, None, lost, hidden=False)
+    monkeypatch.setattr(run_study, "goal_image_valid", lambda setup, trial: False)
+    assert "goal image" in run_study.why(image, None, lost, hidden=False)
+    assert run_study.why(image, None, lost, hidden=True).startswith("the camera at the start")
+    assert "goal image" not in run_study.why(ideal, None, lost, hidden=False)  # only image mode tracks it
+    monkeypatch.setattr(run_study, "goal_image_valid", lambda setup, trial: True)
+    assert "goal image" not in run_study.why(image, None, lost, hidden=False)
     later = types.SimpleNamespace(outcome=int(outcomes.FEATURE_LOST), steps=5)
-    assert cli._why(image, None, later, hidden=False) == outcomes.Outcome.FEATURE_LOST.message
+    assert run_study.why(image, None, later, hidden=False) == outcomes.Outcome.FEATURE_LOST.message
 
 
 def test_absurd_pixel_noise_is_warned(capsys):
@@ -413,9 +415,10 @@ def test_the_sensitivity_box_asks_for_no_float64_without_x64(tmp_path):
     code = (
         "import warnings; warnings.simplefilter('error')\n"
         "import jax.numpy as jnp, numpy as np\n"
-        "from jvs import cli, config as c\n"
+        "from jvs import config as c\n"
+        "from jvs.studies import sensitivity\n"
         "cfg = c.from_dict({'loop': {'horizon': {'max_steps': 5}}}, command='sensitivity')\n"
-        "print(cli._box_half_widths(cfg.worst_case, jnp.float32).dtype)\n"
+        "print(sensitivity.box_half_widths(cfg.worst_case, jnp.float32).dtype)\n"
     )
     res = subprocess.run([sys.executable, "-c", code], env=_env(str(tmp_path)), capture_output=True, text=True)
     assert res.returncode == 0 and res.stdout.strip() == "float64", res.stderr
