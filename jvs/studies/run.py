@@ -76,7 +76,7 @@ def image_frames(setup: cfgmod.Setup, trial, traj: dict, steps: int, path: str) 
 def run_study(
     cfg: cfgmod.Config, progress: Callable[[str], None] = lambda msg: None, recorded: dict | None = None
 ) -> report.Report:
-    """One trial of a run config (:func:`run_config`: the trajectory saved).
+    """One trial of ``cfg`` (with :func:`run_config`: the trajectory saved).
 
     Args:
       cfg: the config; ``cfg.output.dir`` is where the report is to be written (its text names it).
@@ -92,6 +92,7 @@ def run_study(
 
     from jvs import loop, plotting
 
+    cfg = run_config(cfg)
     out = cfg.output.dir
     setup = cfgmod.build(cfg)
     trial = cfgmod.build_trial(cfg, setup)
