@@ -41,7 +41,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jvs import calibfiles, outcomes, report
+from jvs import calibfiles, outcomes, report, stats
 
 #: the laws a study may ask for: certify's name -> what it runs (:func:`_loop_for`)
 LAWS = {
@@ -74,16 +74,15 @@ def _num(v) -> bool:
 
 def _share(k: int, n: int) -> dict:
     """k of n as a share with its 95 % Wilson interval (:func:`jvs.stats.wilson_interval`)."""
-    from jvs import stats
-
     lo, hi = stats.wilson_interval(int(k), int(n)) if n else (0.0, 1.0)
     return dict(k=int(k), n=int(n), share=(k / n) if n else float("nan"), wilson_low=lo, wilson_high=hi)
 
 
 def _quantiles(x: np.ndarray) -> dict:
+    """Median and q95 of a sample (:mod:`jvs.stats`); None for an empty one."""
     if x.size == 0:
         return dict(median=None, q95=None)
-    return dict(median=float(np.median(x)), q95=float(np.quantile(x, 0.95)))
+    return dict(median=stats.median(x), q95=stats.quantile(x, 0.95))
 
 
 # --------------------------------------------------------------------------- the study's schema
@@ -812,7 +811,7 @@ def _law_stats(study: Study, res: dict, dt: float) -> dict:
     return dict(
         within_tolerance=_share(int(within.sum()), n),
         converged=_share(int(conv.sum()), n),
-        outcomes={outcomes.NAMES[int(c)]: float(np.mean(codes == c)) for c in np.unique(codes)},
+        outcomes={outcomes.NAMES[int(c)]: stats.share(codes == c).value for c in np.unique(codes)},
         final_rot_deg=_quantiles(res["rot_err_deg"][conv]),
         final_trans_mm=_quantiles(res["trans_err_mm"][conv]),
         time_s=_quantiles(dt * res["steps"][conv].astype(np.float64)),
@@ -1226,7 +1225,7 @@ def certify(study: Study, progress: Callable[[str], None] | None = None, command
         _margins(jnp.asarray(draws.a_true, dtype), a_est, jnp.asarray(draws.r_tilde, dtype)), np.float64
     )
     arrays["margin"] = margins
-    summary["theorem1"] = dict(share_inside=float(np.mean(margins > 0)), min_margin=float(margins.min()))
+    summary["theorem1"] = dict(share_inside=stats.share(margins > 0).value, min_margin=float(margins.min()))
     if study.plant.kind != "kinematic":
         arm = arms.get(study.plant.arm)
         summary["plant"].update(
@@ -1257,7 +1256,7 @@ def certify(study: Study, progress: Callable[[str], None] | None = None, command
                 starts.trans,
                 starts.visible,
             )
-            summary["starts_visible"] = float(np.mean(starts.visible))
+            summary["starts_visible"] = stats.share(np.asarray(starts.visible, bool)).value
         trials = _trials(study, draws, starts, setup.gains, dtype)
         block = min(s.block_size, s.draws)
         say(

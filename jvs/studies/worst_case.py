@@ -11,7 +11,7 @@ from collections.abc import Callable
 import numpy as np
 
 from jvs import config as cfgmod
-from jvs import report
+from jvs import report, stats
 from jvs.studies.run import run_config, run_study
 
 
@@ -126,7 +126,7 @@ def worst_case_study(cfg: cfgmod.Config, progress: Callable[[str], None] = lambd
         horizon_s=lcfg.max_steps * lcfg.dt,
         constraint=settings.constraint,
         search_loop=dict(stop="never (a fixed horizon)", max_steps=lcfg.max_steps),
-        feasible_fraction=float(np.mean(np.asarray(res.feasible))),
+        feasible_fraction=stats.share(np.asarray(res.feasible, bool)).value,
         nonfinite_grad_entries=nonfinite,
         wall_s=float(res.wall_s[-1]),
         worst=dict(w, gamma_bound=gamma_bound, gamma=setup.loop.gamma, replay=replay_info),
