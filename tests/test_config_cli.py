@@ -27,7 +27,15 @@ def test_there_are_shipped_configs():
     assert len(CONFIGS) >= 4
 
 
-@pytest.mark.parametrize("path", CONFIGS, ids=os.path.basename)
+#: shipped configs whose few steps compile for long (MJX; 32 samples per edge with a 64-frame goal)
+SLOW_CONFIGS = {"run_mjx_arm.yaml", "run_noisy_modern.yaml"}
+
+
+@pytest.mark.parametrize(
+    "path",
+    [pytest.param(p, marks=pytest.mark.slow) if os.path.basename(p) in SLOW_CONFIGS else p for p in CONFIGS],
+    ids=os.path.basename,
+)
 def test_shipped_config_loads_and_runs_a_few_steps(path, tmp_path):
     import jax
 

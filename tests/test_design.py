@@ -29,6 +29,7 @@ def test_bad_settings_name_the_field(field, value):
         design.DesignSettings(**{field: value})
 
 
+@pytest.mark.slow
 def test_cli_designs_faster_gains_from_slow_ones(tmp_path, capsys):
     """From gains 4× and 3× slower than the defaults, a few Adam steps raise both and lower the
     training CVaR of the pose integral; the held-out rows and a loadable control section."""

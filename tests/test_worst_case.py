@@ -164,6 +164,7 @@ def test_default_dtype_follows_the_measured_crossover():
     assert worst_case.default_dtype(worst_case.FLOAT64_FROM_STEPS) == jnp.float64
 
 
+@pytest.mark.slow
 def test_cli_writes_the_worst_point_replayable(tmp_path):
     """`jvs worst-case`: feasibility flags and the search's loop in the outputs, and a `jvs run`
     config of the worst calibration."""

@@ -35,6 +35,7 @@ def test_gradient_and_curvature_match_finite_differences(setup):
         assert float(s.curvature[i]) == pytest.approx((fp - 2 * f0 + fm) / h**2, rel=1e-3, abs=1e-6 / h)
 
 
+@pytest.mark.slow
 def test_local_worst_beats_its_corner_and_stays_in_the_box(setup):
     scene, base, cfg, value = setup
     delta = 0.2 * np.asarray(worst_case.Bounds().half_widths(DT))
@@ -47,6 +48,7 @@ def test_local_worst_beats_its_corner_and_stays_in_the_box(setup):
         sensitivity.local_worst(np.zeros(10), -delta, KinematicPlant(), scene, base, cfg, SETTINGS)
 
 
+@pytest.mark.slow
 def test_cli_writes_the_sensitivity_and_its_grid(tmp_path):
     """`jvs sensitivity`: the numbers of the Python API at the point, a grid of the right shape,
     and a bad --grid name refused with the flag named."""
