@@ -43,7 +43,7 @@ def run_pinned(scene, plant_name: str, estimator: str) -> loop.Result:
     return jax.jit(loop.run_batch)(plant, scene, _trials(scene), cfg)
 
 
-@pytest.mark.parametrize("plant_name", ["kinematic", "arm"])
+@pytest.mark.parametrize("plant_name", ["kinematic", pytest.param("arm", marks=pytest.mark.slow)])
 @pytest.mark.parametrize("estimator", ["vanishing", "essential", "oracle"])
 def test_pinned_batch(scene64, plant_name, estimator):
     r = run_pinned(scene64, plant_name, estimator)
