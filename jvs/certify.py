@@ -42,6 +42,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jvs import calibfiles, outcomes, report, stats
+from jvs import config as cfgmod
 
 #: the laws a study may ask for: certify's name -> what it runs (:func:`_loop_for`)
 LAWS = {
@@ -52,7 +53,7 @@ LAWS = {
     "vs_2_5d": "2-1/2-D visual servoing from the essential matrix (the homography on a planar target)",
 }
 DEFAULT_LAWS = ("paper", "modern", "ibvs", "pbvs", "vs_2_5d")
-PLANTS = ("kinematic", "arm", "mjx_arm")
+PLANTS = cfgmod.PLANTS
 #: the share a verdict asks for, and the confidence of the intervals
 TARGET_SHARE = 0.99
 

@@ -836,20 +836,47 @@ def build_scene(cfg: Config, dtype=None):
     return scene
 
 
-def build_target(t: TargetConfig, dtype):
-    """The :class:`jvs.targets.Target` of the ``target`` section."""
+def _paper_target(t: TargetConfig, dtype):
     from jvs import targets
 
+    return targets.paper_target(t.n_directions, t.scale, dtype=dtype)
+
+
+def _square_target(t: TargetConfig, dtype):
+    from jvs import targets
+
+    return targets.square(t.side_m, dtype=dtype)
+
+
+def _cloud_target(t: TargetConfig, dtype):
+    from jvs import targets
+
+    return targets.random_cloud(t.seed, t.n_points, half_extent=t.half_extent_m, dtype=dtype)
+
+
+def _points_target(t: TargetConfig, dtype):
+    from jvs import targets
+
+    return targets.points(t.points, dtype=dtype)
+
+
+#: ``target.kind`` → ``build(target_section, dtype) -> jvs.targets.Target``; the key a builder's
+#: ValueError is reported under. A new target is one function and one line here.
+TARGET_BUILDERS = {
+    "paper": (_paper_target, "kind"),
+    "square": (_square_target, "kind"),
+    "cloud": (_cloud_target, "kind"),
+    "points": (_points_target, "points"),
+}
+
+
+def build_target(t: TargetConfig, dtype):
+    """The :class:`jvs.targets.Target` of the ``target`` section (:data:`TARGET_BUILDERS`)."""
+    make, key = TARGET_BUILDERS[t.kind]
     try:
-        if t.kind == "paper":
-            return targets.paper_target(t.n_directions, t.scale, dtype=dtype)
-        if t.kind == "square":
-            return targets.square(t.side_m, dtype=dtype)
-        if t.kind == "cloud":
-            return targets.random_cloud(t.seed, t.n_points, half_extent=t.half_extent_m, dtype=dtype)
-        return targets.points(t.points, dtype=dtype)
+        return make(t, dtype)
     except ValueError as e:
-        raise ConfigError(f"target.{'points' if t.kind == 'points' else 'kind'}: {e}") from None
+        raise ConfigError(f"target.{key}: {e}") from None
 
 
 def _goal_from_image(t: TargetConfig, cam_true, target, guess):
@@ -907,42 +934,59 @@ def build_gains(cfg: Config, dtype=None, scene=None):
     return gains
 
 
-def build_plant(cfg: Config, scene):
-    """The plant named by ``plant.kind``; the arm's base is placed so the goal tool is reachable."""
-    from jvs.plants.kinematic import KinematicPlant
-
-    kind = cfg.plant.kind
-    if kind == "kinematic":
-        return KinematicPlant()
+def _tool(cfg: Config, dtype):
+    """The ``plant.tool`` offset ([x, y, z] m, [rx, ry, rz] deg) as a pose; None: the arm's own."""
     import jax.numpy as jnp
 
     from jvs import lie
-    from jvs.plants import arms
 
-    dtype = scene.camera.a.dtype
-    spec, t = arms.get(cfg.plant.arm), cfg.plant.tool
-    tool = None
-    if t is not None:  # [x, y, z] m, [rx, ry, rz] deg
-        tool = lie.Pose(lie.so3_exp(jnp.deg2rad(jnp.asarray(t[3:], dtype))), jnp.asarray(t[:3], dtype))
-    if kind == "arm":
-        from jvs.plants import arm
+    t = cfg.plant.tool
+    if t is None:
+        return None
+    return lie.Pose(lie.so3_exp(jnp.deg2rad(jnp.asarray(t[3:], dtype))), jnp.asarray(t[:3], dtype))
 
-        return arm.make_kinematic_arm(
-            scene.goal_camera, q_nom=spec.q_nom, dh=spec.dh, tool=tool, latency=cfg.plant.latency, dtype=dtype
-        )
+
+def _kinematic_plant(cfg: Config, scene):
+    from jvs.plants.kinematic import KinematicPlant
+
+    return KinematicPlant()
+
+
+def _arm_plant(cfg: Config, scene):
+    from jvs.plants import arm, arms
+
+    spec, dtype = arms.get(cfg.plant.arm), scene.camera.a.dtype
+    return arm.make_kinematic_arm(
+        scene.goal_camera, q_nom=spec.q_nom, dh=spec.dh, tool=_tool(cfg, dtype), latency=cfg.plant.latency, dtype=dtype
+    )
+
+
+def _mjx_arm_plant(cfg: Config, scene):
     from jvs.plants import mjx_arm
 
+    dtype = scene.camera.a.dtype
+    return mjx_arm.make_mjx_arm(
+        scene.goal_camera,
+        control_dt=cfg.loop.dt,
+        timestep=cfg.plant.physics_dt,
+        integrator=cfg.plant.integrator,
+        arm=cfg.plant.arm,
+        tool=_tool(cfg, dtype),
+        latency=cfg.plant.latency,
+        dtype=dtype,
+    )
+
+
+#: ``plant.kind`` → ``build(cfg, scene) -> Plant`` (:data:`PLANTS` lists the keys). A new plant
+#: is one function and one line here.
+PLANT_BUILDERS = {"kinematic": _kinematic_plant, "arm": _arm_plant, "mjx_arm": _mjx_arm_plant}
+
+
+def build_plant(cfg: Config, scene):
+    """The plant named by ``plant.kind`` (:data:`PLANT_BUILDERS`); an arm's base is placed so the
+    goal tool is reachable."""
     try:
-        return mjx_arm.make_mjx_arm(
-            scene.goal_camera,
-            control_dt=cfg.loop.dt,
-            timestep=cfg.plant.physics_dt,
-            integrator=cfg.plant.integrator,
-            arm=cfg.plant.arm,
-            tool=tool,
-            latency=cfg.plant.latency,
-            dtype=dtype,
-        )
+        return PLANT_BUILDERS[cfg.plant.kind](cfg, scene)
     except ValueError as e:
         raise ConfigError(f"plant: {e}") from None
 

@@ -113,3 +113,8 @@ def test_bad_target_and_gain_values_name_the_key():
     cfg = cfgmod.from_dict({"loop": {"law": "vs_2_5d"}, "control": {"k_zero": 4.0, "omega_max": 0.5}})
     again = cfgmod.from_dict(cfgmod.to_dict(cfg, "run"), command="run")
     assert again.control == cfg.control and again.control["v_max"] == 0.0
+
+
+def test_every_plant_and_target_kind_the_schema_accepts_has_a_builder():
+    assert set(cfgmod.PLANT_BUILDERS) == set(cfgmod.PLANTS)
+    assert set(cfgmod.TARGET_BUILDERS) == set(cfgmod.TARGET_KINDS)
