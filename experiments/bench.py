@@ -29,7 +29,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jvs import config as cfgmod
-from jvs import loop, paper
+from jvs import factory, loop, paper
 
 
 def _device_name() -> str:
@@ -66,7 +66,7 @@ def make_inputs(
             ),
         )
     )
-    setup = cfgmod.build(cfg, dtype)
+    setup = factory.build(cfg, dtype)
     trials = paper.trials_for(paper.SETS[0], batch, 0, setup.gains, 0.1, dtype=dtype)
     return setup.plant, setup.scene, trials, setup.loop
 
@@ -136,7 +136,7 @@ def main(argv=None):
     p.add_argument(
         "--soa",
         action="store_true",
-        help="the struct-of-arrays estimator (jvs.soa) in place of the reference 'vanishing' (forward only)",
+        help="the struct-of-arrays estimator (experiments/soa.py) in place of the reference 'vanishing' (forward only)",
     )
     p.add_argument("--integrator", default="euler", help="MJX integrator (euler, implicitfast, rk4)")
     p.add_argument("--numpy", type=int, default=0, help="trials of the NumPy baseline (0: skip)")
@@ -147,7 +147,9 @@ def main(argv=None):
     )
     args = p.parse_args(argv)
     if args.soa:  # the loop looks its estimator up by name at trace time
-        from jvs import epipolar, soa
+        import soa
+
+        from jvs import epipolar
 
         epipolar.ESTIMATORS["vanishing"] = soa.ESTIMATOR
     if args.all_cores:
@@ -155,7 +157,7 @@ def main(argv=None):
     if "f64" in args.dtypes:
         jax.config.update("jax_enable_x64", True)
     dev = _device_name()
-    est = "struct-of-arrays estimator (jvs.soa)" if args.soa else "reference estimator"
+    est = "struct-of-arrays estimator (experiments/soa.py)" if args.soa else "reference estimator"
     print(f"JAX {jax.__version__}, {dev}; {args.steps} steps, {args.samples} samples/edge; {est}\n", flush=True)
     base = bench_numpy(args.numpy, args.samples, args.steps) if args.numpy else None
     if base:

@@ -18,7 +18,7 @@ import jax
 import jax.numpy as jnp
 
 from jvs import config as cfgmod
-from jvs import loop, paper
+from jvs import factory, loop, paper
 
 PEAK_FLOPS = {"f32": 67e12, "f64": 34e12}
 PEAK_BYTES = 3.35e12
@@ -32,7 +32,7 @@ def cost(steps: int, batch: int, samples: int, dtype):
         rollout=dict(kind="early_exit"),
     )
     cfg = cfgmod.from_dict(dict(loop=loop_cfg))
-    setup = cfgmod.build(cfg, dtype)
+    setup = factory.build(cfg, dtype)
     plant, scene, lcfg = setup.plant, setup.scene, setup.loop
     trials = paper.trials_for(paper.SETS[0], batch, 0, setup.gains, 0.1, dtype=dtype)
     compiled = jax.jit(lambda tr: loop.run_batch(plant, scene, tr, lcfg).trans_err_mm).lower(trials).compile()

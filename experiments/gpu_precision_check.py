@@ -40,12 +40,12 @@ def child(precision: str, kind: str, trials: int, steps: int) -> dict:
     import numpy as np
 
     from jvs import config as cfgmod
-    from jvs import loop, outcomes, sampling
+    from jvs import factory, loop, outcomes, sampling
 
     cfg = cfgmod.from_dict(
         dict(plant=dict(kind=kind), loop=dict(horizon=dict(max_steps=steps), rollout=dict(kind="early_exit")))
     )
-    setup = cfgmod.build(cfg)
+    setup = factory.build(cfg)
     dist = sampling.TrialDistribution(focal_scale_x=(0.5, 2.0), r_tilde_deg=(0.0, 60.0), t_tilde_mm=(0.0, 50.0))
     batch, _ = sampling.sample(dist, setup.scene, trials, seed=0, gains=setup.gains)
     out = jax.jit(lambda t: loop.run_batch(setup.plant, setup.scene, t, setup.loop).outcome)(batch)

@@ -39,7 +39,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jvs import config as cfgmod
-from jvs import paper, worst_case
+from jvs import factory, paper, worst_case
 from jvs.plants.kinematic import KinematicPlant
 
 
@@ -48,7 +48,7 @@ def setup(steps: int, estimator: str = "vanishing"):
     loop_cfg = dict(
         estimator=estimator, sensing=dict(samples_per_edge=8), stop=dict(kind="never"), horizon=dict(max_steps=steps)
     )
-    s = cfgmod.build(cfgmod.from_dict(dict(loop=loop_cfg)))
+    s = factory.build(cfgmod.from_dict(dict(loop=loop_cfg)))
     return s.scene, s.loop, s.gains
 
 
@@ -159,8 +159,8 @@ def time_search(starts, iterations, steps, ckpt):
     loop_cfg = dict(sensing=dict(samples_per_edge=8), stop=dict(kind="never"), horizon=dict(max_steps=steps))
     trial_cfg = dict(start_rotvec_deg=[5.0, -5.0, 3.0], start_trans_m=[0.02, -0.01, 0.03])
     cfg = cfgmod.from_dict(dict(loop=loop_cfg, trial=trial_cfg))
-    s = cfgmod.build(cfg)
-    scene, lcfg, base = s.scene, s.loop, cfgmod.build_trial(cfg, s)
+    s = factory.build(cfg)
+    scene, lcfg, base = s.scene, s.loop, factory.build_trial(cfg, s)
     t0 = time.perf_counter()
     settings = worst_case.SearchSettings(n_starts=starts, iterations=iterations)
     res = worst_case.search(KinematicPlant(), scene, base, dataclasses.replace(lcfg, checkpoint=ckpt), settings)

@@ -46,7 +46,7 @@ import numpy as np
 
 from jvs import camera as cam
 from jvs import config as cfgmod
-from jvs import epipolar, lie, loop, outcomes, paper, recipes, render, tracking, worst_case
+from jvs import epipolar, factory, lie, loop, outcomes, paper, recipes, render, tracking, worst_case
 
 PSF = 1.0
 #: Tracker σ (px) per 1 % of photometric noise at PSF 1 px, 8 bits (docs/images.md, errors table,
@@ -86,7 +86,7 @@ def setup_for(
         ),
         camera=dict(mode=mode, psf_sigma_px=PSF, photometric_noise=noise, quantize=True),
     )
-    setup = cfgmod.build(cfgmod.from_dict(data))
+    setup = factory.build(cfgmod.from_dict(data))
     if k1 is not None:  # a Lens even at k1 = 0, so every k1 runs the same compiled graph
         dt = setup.scene.camera.a.dtype
         im = setup.scene.imaging
@@ -298,7 +298,7 @@ def cmd_sets(args) -> str:
         for i, ts in enumerate(paper.SETS):
             trials = paper.trials_for(ts, args.trials, 1000 + 2 * i, gains, float(sigma or 0.0))
             if i == 0:
-                cfgmod.check_reachable(setup, trials)
+                factory.check_reachable(setup, trials)
             t0 = time.perf_counter()
             res = run_chunked(fn, setup.scene, trials, args.chunk)
             dt = time.perf_counter() - t0
@@ -426,7 +426,7 @@ def cmd_lens(args) -> str:
     fn = runner(setup)
     ts = paper.SETS[0]
     trials = paper.trials_for(ts, args.trials, 3000, setup.gains, 0.0)
-    cfgmod.check_reachable(setup, trials)
+    factory.check_reachable(setup, trials)
     rows, npz = [], {}
     for k1 in args.k1:
         im = setup.scene.imaging

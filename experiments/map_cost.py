@@ -25,7 +25,7 @@ import numpy as np
 from common import machine, markdown_table, parser
 
 from jvs import config as cfgmod
-from jvs import loop, sampling, sweep
+from jvs import factory, loop, sampling, sweep
 
 CONFIG = os.path.join(os.path.dirname(__file__), "..", "configs", "sweep_noisy_focal_rtilde.yaml")
 
@@ -43,7 +43,7 @@ def main(argv=None) -> None:
     if args.max_steps is not None:
         overrides.append(f"loop.horizon.max_steps={args.max_steps}")
     cfg = cfgmod.from_dict(cfgmod.read_yaml(CONFIG), overrides, "sweep")
-    setup = cfgmod.build(cfg)
+    setup = factory.build(cfg)
     sw = cfg.sweep
     trials, _ = sampling.grid(
         sw.distribution, setup.scene, sw.grid.x, sw.grid.y, sw.grid.per_cell, seed=sw.seed, gains=setup.gains

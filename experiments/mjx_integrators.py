@@ -38,7 +38,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jvs import config as cfgmod
-from jvs import lie, loop, paper
+from jvs import factory, lie, loop, paper
 from jvs.plants import arm
 from jvs.plants import dh as dhk
 
@@ -76,7 +76,7 @@ def loop_config(steps: int, samples: int = 8) -> loop.Loop:
             loop=dict(sensing=dict(samples_per_edge=samples), stop=dict(kind="never"), horizon=dict(max_steps=steps)),
         )
     )
-    return cfg.loop, cfgmod.build_gains(cfg)
+    return cfg.loop, factory.build_gains(cfg)
 
 
 def _parallel_compile(jobs, workers):

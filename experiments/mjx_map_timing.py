@@ -12,7 +12,7 @@ import jax
 import numpy as np
 
 from jvs import config as cfgmod
-from jvs import loop, outcomes, sampling
+from jvs import factory, loop, outcomes, sampling
 
 
 def main(argv=None):
@@ -28,7 +28,7 @@ def main(argv=None):
             loop=dict(estimator=args.estimator, horizon=dict(max_steps=args.steps)),
         )
     )
-    setup = cfgmod.build(cfg)
+    setup = factory.build(cfg)
     plant, scene, lcfg = setup.plant, setup.scene, setup.loop
     dist = sampling.TrialDistribution(focal_scale_x=(0.5, 2.0), r_tilde_deg=(0.0, 60.0), t_tilde_mm=(0.0, 50.0))
     trials, _ = sampling.sample(dist, scene, args.trials, seed=0, gains=setup.gains)

@@ -18,7 +18,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jvs import config as cfgmod
-from jvs import lie, loop, paper
+from jvs import factory, lie, loop, paper
 
 
 def trajectories(physics_dt: float, trials: int, steps: int):
@@ -28,7 +28,7 @@ def trajectories(physics_dt: float, trials: int, steps: int):
             loop=dict(stop=dict(kind="never"), horizon=dict(max_steps=steps), save=dict(trajectory=True)),
         )
     )
-    setup = cfgmod.build(cfg)
+    setup = factory.build(cfg)
     plant, scene, lcfg = setup.plant, setup.scene, setup.loop
     batch = paper.trials_for(paper.SETS[0], trials, 0, setup.gains, 0.0)
     res = jax.jit(lambda t: loop.run_batch(plant, scene, t, lcfg))(batch)

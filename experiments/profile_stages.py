@@ -10,10 +10,11 @@ import time
 
 import jax
 import jax.numpy as jnp
+import soa
 
 from jvs import camera as cam
 from jvs import epipolar as ep
-from jvs import lie, loop, soa
+from jvs import lie, loop
 
 
 def main(argv=None):
@@ -57,7 +58,7 @@ def main(argv=None):
         ),
         "goal context (once per trial)": (jax.vmap(lambda g: ep.make_context(a, g, tg.lines_by_direction)), (m1,)),
         "whole estimate (context given)": (jax.vmap(ep.estimate_vanishing), (ctxs, m2, keys)),
-        # struct-of-arrays forms (jvs.soa): inputs already batch-last, except the whole estimate,
+        # struct-of-arrays forms (experiments/soa.py): inputs already batch-last, except the whole estimate,
         # which moves the batch axis itself (as it does inside the loop)
         "SoA vanishing points": (
             lambda s, c, ci: soa.vanishing_points(s, tg.lines_by_direction, c, ci),

@@ -39,7 +39,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jvs import config as cfgmod
-from jvs import worst_case
+from jvs import factory, worst_case
 
 ROOT = os.path.join(os.path.dirname(__file__), "..")
 
@@ -47,8 +47,8 @@ ROOT = os.path.join(os.path.dirname(__file__), "..")
 def _setup(steps: int, dtype, overrides: tuple[str, ...] = ()):
     sets = [f"loop.horizon.max_steps={steps}", *overrides]
     cfg = cfgmod.load(os.path.join(ROOT, "configs", "worst_case.yaml"), sets, "worst-case")
-    setup = cfgmod.build(cfg, dtype)
-    base = cfgmod.build_trial(cfg, setup)
+    setup = factory.build(cfg, dtype)
+    base = factory.build_trial(cfg, setup)
     return setup, base, worst_case.search_loop_config(setup.loop)
 
 

@@ -32,7 +32,7 @@ import numpy as np  # noqa: E402
 
 from jvs import camera as cam  # noqa: E402
 from jvs import config as cfgmod  # noqa: E402
-from jvs import lie, loop, stability, worst_case  # noqa: E402
+from jvs import factory, lie, loop, stability, worst_case  # noqa: E402
 
 ROOT = os.path.join(os.path.dirname(__file__), "..")
 _FROBENIUS = stability.lyapunov
@@ -45,8 +45,8 @@ def trace_lyapunov(rel: lie.Pose, gamma) -> jax.Array:
 
 def _setup(dtype, overrides=()):
     cfg = cfgmod.load(os.path.join(ROOT, "configs", "worst_case.yaml"), list(overrides), "worst-case")
-    setup = cfgmod.build(cfg, dtype)
-    return setup, cfgmod.build_trial(cfg, setup)
+    setup = factory.build(cfg, dtype)
+    return setup, factory.build_trial(cfg, setup)
 
 
 def rollout(z, dtype, dt=None, steps=None):

@@ -28,7 +28,7 @@ import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
 from jvs import config as cfgmod  # noqa: E402
-from jvs import lie, loop, worst_case  # noqa: E402
+from jvs import factory, lie, loop, worst_case  # noqa: E402
 
 ROOT = os.path.join(os.path.dirname(__file__), "..")
 
@@ -37,8 +37,8 @@ def gradients(dtype, z64: np.ndarray, steps: int, horizons: np.ndarray):
     cfg = cfgmod.load(
         os.path.join(ROOT, "configs", "worst_case.yaml"), [f"loop.horizon.max_steps={steps}"], "worst-case"
     )
-    setup = cfgmod.build(cfg, dtype)
-    base = cfgmod.build_trial(cfg, setup)
+    setup = factory.build(cfg, dtype)
+    base = factory.build_trial(cfg, setup)
     lcfg = worst_case.search_loop_config(setup.loop).with_trajectory()
     scene = setup.scene
 
@@ -63,7 +63,7 @@ def main() -> None:
     print(f"{platform.node()}: {os.cpu_count()} CPUs, JAX {jax.__version__} {jax.devices()[0].platform}", flush=True)
     horizons = np.array([k for k in (25, 50, 75, 100, 150, 200, 250, 300, 400, 600) if k < args.max_steps])
     horizons = np.append(horizons, args.max_steps - 1)  # the trajectory holds the poses before each step
-    scene = cfgmod.build_scene(cfgmod.from_dict({}), jnp.float64)
+    scene = factory.build_scene(cfgmod.from_dict({}), jnp.float64)
     settings = worst_case.SearchSettings(n_starts=args.points)
     cons = worst_case._constraints(settings, scene, None, 1.0)
     x = worst_case._draw(jax.random.PRNGKey(args.seed), args.points, 0.5, jnp.float64, settings, cons)

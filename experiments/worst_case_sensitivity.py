@@ -26,7 +26,7 @@ import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
 from jvs import config as cfgmod  # noqa: E402
-from jvs import sensitivity, worst_case  # noqa: E402
+from jvs import factory, sensitivity, worst_case  # noqa: E402
 
 ROOT = os.path.join(os.path.dirname(__file__), "..")
 
@@ -39,8 +39,8 @@ def main() -> None:
     args = p.parse_args()
     print(f"{platform.node()}: {os.cpu_count()} CPUs, JAX {jax.__version__} {jax.devices()[0].platform}", flush=True)
     cfg = cfgmod.load(os.path.join(ROOT, "configs", "worst_case.yaml"), command="worst-case")
-    setup = cfgmod.build(cfg, jnp.float64)
-    base = cfgmod.build_trial(cfg, setup)
+    setup = factory.build(cfg, jnp.float64)
+    base = factory.build_trial(cfg, setup)
     lcfg = worst_case.search_loop_config(setup.loop)
     settings = worst_case.SearchSettings()
     z0 = jnp.zeros(len(worst_case.PARAMS), jnp.float64)

@@ -41,7 +41,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jvs import calibfiles, outcomes, report, stats
+from jvs import calibfiles, factory, outcomes, report, stats
 from jvs import config as cfgmod
 
 #: the laws a study may ask for: certify's name -> what it runs (:func:`_loop_for`)
@@ -599,7 +599,7 @@ def _setup(study: Study, ll: LawLoop, dtype):
     )
     try:
         cfg = config.from_dict(base, command="run")
-        return cfg, config.build(cfg, dtype)
+        return cfg, factory.build(cfg, dtype)
     except config.ConfigError as e:
         raise StudyError(f"{ll.name}: {e}") from None
 
@@ -943,8 +943,8 @@ def _worst(study: Study, ll: LawLoop, res: dict, draws, starts, out_dir: str, pr
     )
     cfg_dict = run_config(study, ll, a_true, trial, os.path.join(out_dir, f"worst_{ll.name}", "run"))
     cfg = config.from_dict(cfg_dict, command="run")
-    rs = config.build(cfg)
-    replay = _replay()(rs.plant, rs.scene, config.build_trial(cfg, rs), rs.loop)
+    rs = factory.build(cfg)
+    replay = _replay()(rs.plant, rs.scene, factory.build_trial(cfg, rs), rs.loop)
     sigma = dict(
         fx=float((a_true[0, 0] - a_n[0, 0]) / max(study.camera.std[0], 1e-300)),
         fy=float((a_true[1, 1] - a_n[1, 1]) / max(study.camera.std[1], 1e-300)),

@@ -48,6 +48,11 @@ class Figure:
     draw: Callable[[str], object]
 
 
+def image_links(figures) -> str:
+    """The markdown image lines (``![](file)``, one a line) of every file of ``figures``."""
+    return "".join(f"![]({f})\n" for fig in figures for f in fig.files)
+
+
 @dataclasses.dataclass(frozen=True)
 class Report:
     """What a study found, ready to be written (:func:`write`) or read in memory.

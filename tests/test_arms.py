@@ -18,7 +18,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from jvs import config, lie, loop
+from jvs import config, factory, lie, loop
 from jvs.plants import arm, arms, dh, reach
 from jvs.plants import mjx_arm as mjx_arm_mod
 
@@ -195,7 +195,7 @@ GOAL = lie.Pose(jnp.eye(3, dtype=jnp.float32), jnp.array([0.0, 0.0, -0.5], jnp.f
 
 def _plant(kind, arm_name, tool=None):
     cfg = config.from_dict({"plant": {"kind": kind, "arm": arm_name, "tool": tool, "physics_dt": 0.04}})
-    return config.build_plant(cfg, loop.default_scene())
+    return factory.build_plant(cfg, loop.default_scene())
 
 
 def test_config_builds_both_arms():

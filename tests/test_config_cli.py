@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 import yaml
 
-from jvs import cli, loop, paper, recipes, stopping
+from jvs import cli, factory, loop, paper, recipes, stopping
 from jvs import config as cfgmod
 
 # jvs experiment configs; configs/certify_*.yaml are `jvs certify` studies (tests/test_certify.py loads them)
@@ -43,9 +43,9 @@ def test_shipped_config_loads_and_runs_a_few_steps(path, tmp_path):
 
     cfg = cfgmod.load(path, ["loop.horizon.max_steps=3"])
     assert cfg.loop.max_steps == 3
-    setup = cfgmod.build(cfg)
-    trial = cfgmod.build_trial(cfg, setup)
-    cfgmod.check_reachable(setup, trial)
+    setup = factory.build(cfg)
+    trial = factory.build_trial(cfg, setup)
+    factory.check_reachable(setup, trial)
     res = jax.jit(loop.run_trial)(setup.plant, setup.scene, trial, setup.loop)
     assert int(res.steps) <= 3
     assert np.isfinite(float(res.trans_err_mm))

@@ -17,7 +17,7 @@ from conftest import A_EST_PAPER_1, A_EST_PAPER_3
 
 from jvs import camera as cam
 from jvs import config as cfgmod
-from jvs import control, epipolar, handover, lie, loop, outcomes, stopping
+from jvs import control, epipolar, factory, handover, lie, loop, outcomes, stopping
 from jvs.plants.kinematic import KinematicPlant
 
 SAMPLES = 8
@@ -235,7 +235,7 @@ def test_a_config_names_the_law_and_its_rule():
         {"loop": {"law": "handover", "stop": {"kind": "handover", "hold": 7}}, "control": {"k": 2.0}}
     )
     assert cfg.loop.stop == handover.HandoverStop(hold=7)
-    gains = cfgmod.build_gains(cfg)
+    gains = factory.build_gains(cfg)
     assert isinstance(gains, handover.HandoverGains) and float(gains.k) == 2.0
     assert handover.recipe(horizon={"max_steps": 50}).max_steps == 50
 

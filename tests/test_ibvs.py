@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from jvs import config as cfgmod
-from jvs import control, lie, loop, outcomes
+from jvs import control, factory, lie, loop, outcomes
 from jvs.plants.kinematic import KinematicPlant
 
 
@@ -68,7 +68,7 @@ def test_paper_law_is_robust_where_ibvs_is_slowed(run):
 
 def test_config_builds_ibvs_and_validates():
     cfg = cfgmod.from_dict({"loop": {"law": "ibvs"}, "control": {"z_goal": 0.6}})
-    g = cfgmod.build_gains(cfg)
+    g = factory.build_gains(cfg)
     assert isinstance(g, control.IBVSGains) and float(g.z_goal) == pytest.approx(0.6)
     with pytest.raises(cfgmod.ConfigError, match="control.interaction|control:.*interaction"):
         cfgmod.from_dict({"loop": {"law": "ibvs"}, "control": {"interaction": "average"}})

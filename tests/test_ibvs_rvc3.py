@@ -23,7 +23,7 @@ import pytest
 
 from jvs import camera as cam
 from jvs import config as cfgmod
-from jvs import control, lie, loop, outcomes, stopping, targets
+from jvs import control, factory, lie, loop, outcomes, stopping, targets
 from jvs.plants.kinematic import KinematicPlant
 
 F64 = jnp.float64
@@ -136,8 +136,8 @@ def test_rvc3_case_from_config():
             "control": {"k": 0.08, "interaction": "current", "depth": "desired"},
         }
     )
-    setup = cfgmod.build(cfg, F64)
+    setup = factory.build(cfg, F64)
     np.testing.assert_allclose(setup.scene.goal_camera.trans, [0.0, 0.0, -1.0], atol=1e-9)  # 1 m from the square
     np.testing.assert_allclose(setup.gains.z_goal, np.ones(4), atol=1e-9)  # per-point Z*
     with pytest.raises(cfgmod.ConfigError, match="target: estimator 'vanishing' needs at least 8 target corners"):
-        cfgmod.build(cfgmod.from_dict({"target": {"kind": "square"}}))
+        factory.build(cfgmod.from_dict({"target": {"kind": "square"}}))

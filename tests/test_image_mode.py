@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from jvs import config as cfgmod
-from jvs import loop, outcomes, render, stopping, tracking
+from jvs import factory, loop, outcomes, render, stopping, tracking
 from jvs.plants.kinematic import KinematicPlant
 
 CFG = loop.Loop(
@@ -58,9 +58,9 @@ def test_image_mode_loses_a_target_leaving_the_view(scenes, run):
 
 
 def test_config_builds_image_mode():
-    setup = cfgmod.build(cfgmod.from_dict({"camera": {"mode": "image", "psf_sigma_px": 0.5, "k1": -0.05}}))
+    setup = factory.build(cfgmod.from_dict({"camera": {"mode": "image", "psf_sigma_px": 0.5, "k1": -0.05}}))
     im = setup.scene.imaging
     assert im is not None and im.render.lens is not None and float(im.render.psf_sigma_px) == 0.5
-    assert cfgmod.build(cfgmod.from_dict({})).scene.imaging is None
+    assert factory.build(cfgmod.from_dict({})).scene.imaging is None
     with pytest.raises(cfgmod.ConfigError, match="camera.mode"):
         cfgmod.from_dict({"camera": {"mode": "photo"}})

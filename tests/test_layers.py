@@ -15,7 +15,7 @@ ROOT = os.path.join(os.path.dirname(__file__), "..", "jvs")
 LAYERS = [
     ("core", {"outcomes", "lie", "linalg", "optim"}),
     ("sensing", {"camera", "targets", "render", "tracking", "calibfiles"}),
-    ("vision", {"homography", "nullspace", "fundamental", "epipolar", "soa"}),
+    ("vision", {"homography", "nullspace", "fundamental", "epipolar"}),
     ("estimate over time", {"stopping", "filtering", "dwell", "stability"}),
     ("control", {"control"}),
     ("plants", {"plants"}),
@@ -37,7 +37,7 @@ LAYERS = [
         },
     ),
     # config in, report out: the configs, figures, the report and its writer, the studies of the commands
-    ("app", {"config", "plotting", "report", "certify", "studies"}),
+    ("app", {"config", "factory", "plotting", "report", "certify", "studies"}),
     ("commands", {"cli"}),  # jvs.cli and its command modules: parse, load, call a study, write, print
 ]
 LAYER_OF = {m: i for i, (_, mods) in enumerate(LAYERS) for m in mods}

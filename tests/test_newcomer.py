@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 import yaml
 
-from jvs import cli, control, loop, outcomes, plotting, stopping
+from jvs import cli, control, factory, loop, outcomes, plotting, stopping
 from jvs import config as cfgmod
 from jvs.plants.kinematic import KinematicPlant
 
@@ -141,7 +141,7 @@ def test_reproduce_refuses_negative_trials(capsys):
 )
 def test_nonsense_configs_are_errors(data, key, fragment):
     with pytest.raises(cfgmod.ConfigError) as info:
-        cfgmod.build(cfgmod.from_dict(data))
+        factory.build(cfgmod.from_dict(data))
     assert str(info.value).startswith(key) and fragment in str(info.value)
 
 

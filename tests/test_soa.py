@@ -1,4 +1,4 @@
-"""The struct-of-arrays estimator (jvs.soa) against the reference (jvs.epipolar, jvs.nullspace).
+"""The struct-of-arrays estimator (experiments/soa.py) against the reference (jvs.epipolar, jvs.nullspace).
 
 Same arithmetic in another layout: results agree to rounding on a fixed batch of noisy poses with
 calibration error, in float64 and float32, under ``jax.vmap`` with batched and unbatched context,
@@ -6,6 +6,9 @@ and inside a ``lax.scan`` (as the loop calls it).
 """
 
 from __future__ import annotations
+
+import os
+import sys
 
 import jax
 import jax.numpy as jnp
@@ -15,9 +18,12 @@ from conftest import A_EST_GENERIC
 
 from jvs import camera as cam
 from jvs import epipolar as ep
-from jvs import lie, nullspace, soa
+from jvs import lie, nullspace
 
-# The struct-of-arrays estimator is not on the loop's path (BENCHMARKS.md): its equivalence checks
+sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "experiments"))
+import soa  # noqa: E402  (experiments/soa.py: not part of the package)
+
+# The struct-of-arrays estimator (experiments/soa.py) is not on the loop's path (BENCHMARKS.md): its equivalence checks
 # compile both forms at two dtypes, so they run with the slow tier.
 pytestmark = pytest.mark.slow
 

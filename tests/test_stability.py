@@ -119,11 +119,11 @@ def test_rising_lyapunov_inside_the_bound_is_the_discrete_step():
 
     from jvs import camera as cam
     from jvs import config as cfgmod
-    from jvs import worst_case
+    from jvs import factory, worst_case
 
     cfg = cfgmod.load(os.path.join(os.path.dirname(__file__), "..", "configs", "worst_case.yaml"), command="worst-case")
-    setup = cfgmod.build(cfg, jnp.float64)
-    base = cfgmod.build_trial(cfg, setup)
+    setup = factory.build(cfg, jnp.float64)
+    base = factory.build_trial(cfg, setup)
     scene, gains = setup.scene, base.gains
     z = jnp.asarray(Z_FINDING, jnp.float64)
     assert float(worst_case.margin_of(z, scene.camera.a)) > 0

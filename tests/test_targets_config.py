@@ -8,13 +8,13 @@ import numpy as np
 import pytest
 
 from jvs import config as cfgmod
-from jvs import control
+from jvs import control, factory
 
 CAM = {"fx": 800, "fy": 800, "cx": 500, "cy": 500, "width": 1000, "height": 1000}
 
 
 def _build(d):
-    return cfgmod.build(cfgmod.from_dict(d), jnp.float64)
+    return factory.build(cfgmod.from_dict(d), jnp.float64)
 
 
 def test_kinds_build_their_targets():
@@ -116,5 +116,5 @@ def test_bad_target_and_gain_values_name_the_key():
 
 
 def test_every_plant_and_target_kind_the_schema_accepts_has_a_builder():
-    assert set(cfgmod.PLANT_BUILDERS) == set(cfgmod.PLANTS)
-    assert set(cfgmod.TARGET_BUILDERS) == set(cfgmod.TARGET_KINDS)
+    assert set(factory.PLANT_BUILDERS) == set(cfgmod.PLANTS)
+    assert set(factory.TARGET_BUILDERS) == set(cfgmod.TARGET_KINDS)

@@ -21,7 +21,7 @@ import numpy as np
 import pytest
 import yaml
 
-from jvs import cli, loop, outcomes, plotting, stopping
+from jvs import cli, factory, loop, outcomes, plotting, stopping
 from jvs import config as cfgmod
 from jvs import sweep as sweep_mod
 from jvs.studies import compare as compare_study
@@ -362,10 +362,10 @@ def test_an_empty_grid_is_refused():
 
 def test_starts_that_do_not_see_the_target_are_found_and_warned(tmp_path, capsys):
     cfg = cfgmod.from_dict({"trial": {"start_trans_m": [0.4, 0.0, 0.0]}}, command="run")
-    setup = cfgmod.build(cfg)
-    assert cfgmod.hidden_starts(setup, cfgmod.build_trial(cfg, setup)).tolist() == [True]
+    setup = factory.build(cfg)
+    assert factory.hidden_starts(setup, factory.build_trial(cfg, setup)).tolist() == [True]
     ok = cfgmod.from_dict({}, command="run")
-    assert cfgmod.hidden_starts(setup, cfgmod.build_trial(ok, setup)).tolist() == [False]
+    assert factory.hidden_starts(setup, factory.build_trial(ok, setup)).tolist() == [False]
     # `jvs run` says so before it runs, and the outcome says why; stdout is standard JSON
     path = tmp_path / "far.yaml"
     path.write_text(
@@ -384,8 +384,8 @@ def test_starts_that_do_not_see_the_target_are_found_and_warned(tmp_path, capsys
 def test_a_goal_image_the_tracker_loses_has_its_own_message(monkeypatch):
     import types
 
-    image = cfgmod.build(cfgmod.from_dict({"camera": {"mode": "image"}}))
-    ideal = cfgmod.build(cfgmod.from_dict({}))
+    image = factory.build(cfgmod.from_dict({"camera": {"mode": "image"}}))
+    ideal = factory.build(cfgmod.from_dict({}))
     lost = types.SimpleNamespace(outcome=int(outcomes.FEATURE_LOST), steps=0)
     monkeypatch.setattr(run_study, "goal_image_valid", lambda setup, trial: False)
     assert "goal image" in run_study.why(image, None, lost, hidden=False)

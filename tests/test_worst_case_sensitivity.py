@@ -56,7 +56,7 @@ def test_cli_writes_the_sensitivity_and_its_grid(tmp_path):
 
     import yaml
 
-    from jvs import cli
+    from jvs import cli, factory
     from jvs import config as cfgmod
 
     path = tmp_path / "s.yaml"
@@ -76,8 +76,8 @@ def test_cli_writes_the_sensitivity_and_its_grid(tmp_path):
     assert cli.main([*args, "--grid", "r_tilde_x,pp_dx_px", "--points", "2"]) == 0
     summary = json.loads((out / "summary.json").read_text())
     cfg = cfgmod.load(str(path), command="sensitivity")
-    setup = cfgmod.build(cfg, DT)
-    base = cfgmod.build_trial(cfg, setup)
+    setup = factory.build(cfg, DT)
+    base = factory.build_trial(cfg, setup)
     lcfg = worst_case.search_loop_config(setup.loop)
     ref = sensitivity.sensitivity(jnp.asarray(at, DT), setup.plant, setup.scene, base, cfg=lcfg, settings=SETTINGS)
     assert summary["value"] == pytest.approx(float(ref.value), rel=1e-9)

@@ -7,7 +7,7 @@ import os
 from collections.abc import Callable
 
 from jvs import config as cfgmod
-from jvs import outcomes, report, stats
+from jvs import factory, outcomes, report, stats
 from jvs.studies.sweep import Progress, check_size, run_sweep, sweep_trials, trial_files
 
 #: the estimator each law is compared with when ``--estimators`` names none: the paper's law
@@ -53,14 +53,14 @@ def compare_estimators(laws: list[str], text: str | None, config_estimator: str)
     return out
 
 
-def compare_setups(cfg: cfgmod.Config, estimators: dict[str, str | None]) -> dict[str, cfgmod.Setup]:
+def compare_setups(cfg: cfgmod.Config, estimators: dict[str, str | None]) -> dict[str, factory.Setup]:
     """law -> the setup of ``cfg`` with that law, its default gains (``control`` holds one law's
     gains, so compare reads none) and its estimator (a law without one keeps the config's,
     unused); the sweep checked to fit in memory (:func:`jvs.studies.sweep.check_size`)."""
     setups = {}
     for law in estimators:
         law_loop = dataclasses.replace(cfg.loop, law=law, estimator=estimators[law] or cfg.loop.estimator)
-        setups[law] = cfgmod.build(dataclasses.replace(cfg, loop=law_loop, control={}))
+        setups[law] = factory.build(dataclasses.replace(cfg, loop=law_loop, control={}))
         if len(setups) == 1:
             check_size(cfg, setups[law])
     return setups
@@ -71,7 +71,7 @@ def compare_study(
     estimators: dict[str, str | None],
     out_dir: str,
     progress: Callable[[str], None] = lambda msg: None,
-    setups: dict[str, cfgmod.Setup] | None = None,
+    setups: dict[str, factory.Setup] | None = None,
     bar: bool = False,
 ) -> report.Report:
     """The sweep of ``cfg`` for every law of ``estimators`` (:func:`compare_estimators`), the same
@@ -150,7 +150,7 @@ def compare_study(
         "| median final error (° / mm) |\n|---|---|---|---|---|---|---|\n"
         + "\n".join(rows)
         + "\n\nPer trial: `LAW/trials.csv` and `LAW/trials.npz`.\n\n"
-        + "".join(f"![]({f})\n" for fig in figures for f in fig.files)
+        + report.image_links(figures)
     )
     return report.Report(
         command="compare",

@@ -117,7 +117,7 @@ def design_study(
         "| metric | initial | designed |\n|---|---|---|\n"
         + "".join(f"| {r} | {held['initial'][r]} | {held['designed'][r]} |\n" for r in rows)
         + "\n"
-        + "".join(f"![]({f})\n" for fig in figures for f in fig.files)
+        + report.image_links(figures)
     )
     return report.Report(
         command="design",

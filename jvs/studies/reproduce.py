@@ -7,7 +7,7 @@ from collections.abc import Callable
 import numpy as np
 
 from jvs import config as cfgmod
-from jvs import report
+from jvs import factory, report
 from jvs.studies.sweep import trial_files
 
 
@@ -60,7 +60,7 @@ def reproduce_study(
 
     from jvs import loop, paper, plotting
 
-    setup = cfgmod.build(cfg)
+    setup = factory.build(cfg)
     plant, scene, gains, lcfg = setup.plant, setup.scene, setup.gains, setup.loop
     run = jax.jit(lambda tr: loop.run_batch(plant, scene, tr, lcfg))
     summary, per_trial, arrays, tables = {}, [], {}, {}
@@ -75,14 +75,14 @@ def reproduce_study(
         batch = paper.trials_for(
             ts, ts.n_trials, 100 * cfg.trial.seed + 2 * i, gains, cfg.trial.noise_px, visible_in=scene
         )
-        cfgmod.check_reachable(setup, batch)
+        factory.check_reachable(setup, batch)
         small = paper.summarize(run(batch))
         large, per_set = None, None
         if trials > 0:
             batch = paper.trials_for(
                 ts, trials, 100 * cfg.trial.seed + 2 * i + 1, gains, cfg.trial.noise_px, visible_in=scene
             )
-            cfgmod.check_reachable(setup, batch)
+            factory.check_reachable(setup, batch)
             res = run(batch)
             large = paper.summarize(res)
             per_set = {
@@ -103,7 +103,7 @@ def reproduce_study(
         f"Plant `{cfg.plant.kind}`; pixel noise σ = {cfg.trial.noise_px} px on every corner and edge "
         f"sample; {lcfg.samples_per_edge} samples per edge; {rule}; at most {lcfg.max_steps} steps of "
         f"{lcfg.dt} s. Every start sees the whole target. Errors at the end effector, degrees / "
-        "millimetres.\n\n" + _table(summary) + "\n\n" + "".join(f"![]({f})\n" for fig in figures for f in fig.files)
+        "millimetres.\n\n" + _table(summary) + "\n\n" + report.image_links(figures)
     )
     return report.Report(
         command="reproduce",

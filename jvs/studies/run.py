@@ -9,7 +9,7 @@ from collections.abc import Callable
 import numpy as np
 
 from jvs import config as cfgmod
-from jvs import outcomes, report
+from jvs import factory, outcomes, report
 
 #: the figures of one trial (:func:`jvs.plotting.run_figures`)
 RUN_FIGURES = ("features.png", "errors.png", "velocities.png", "lyapunov.png", "path3d.png")
@@ -20,7 +20,7 @@ def run_config(cfg: cfgmod.Config) -> cfgmod.Config:
     return dataclasses.replace(cfg, loop=cfg.loop.with_trajectory())
 
 
-def corners_in_front(setup: cfgmod.Setup, trial, traj: dict) -> np.ndarray:
+def corners_in_front(setup: factory.Setup, trial, traj: dict) -> np.ndarray:
     """(T, N) bool: target corner i in front of the true camera at step t (from the tool poses)."""
     from jvs import camera
 
@@ -34,7 +34,7 @@ def corners_in_front(setup: cfgmod.Setup, trial, traj: dict) -> np.ndarray:
     return depth > 1e-6
 
 
-def goal_image_valid(setup: cfgmod.Setup, trial) -> bool:
+def goal_image_valid(setup: factory.Setup, trial) -> bool:
     """Whether every feature of the trial's goal image was measured (image mode tracks it)."""
     import jax
 
@@ -43,7 +43,7 @@ def goal_image_valid(setup: cfgmod.Setup, trial) -> bool:
     return bool(jax.jit(loop.prepare)(setup.scene, trial, setup.loop).ctx.goal.valid)
 
 
-def why(setup: cfgmod.Setup, trial, result, hidden: bool) -> str:
+def why(setup: factory.Setup, trial, result, hidden: bool) -> str:
     """The outcome in words; a loss at step 0 says which image lost the features."""
     code, steps = int(result.outcome), int(result.steps)
     message = outcomes.Outcome(code).message
@@ -56,7 +56,7 @@ def why(setup: cfgmod.Setup, trial, result, hidden: bool) -> str:
     return "the first image did not show every feature"
 
 
-def image_frames(setup: cfgmod.Setup, trial, traj: dict, steps: int, path: str) -> str:
+def image_frames(setup: factory.Setup, trial, traj: dict, steps: int, path: str) -> str:
     """First, middle and last rendered frame of an image-mode run, with the tracked corners."""
     import jax.numpy as jnp
 
@@ -94,10 +94,10 @@ def run_study(
 
     cfg = run_config(cfg)
     out = cfg.output.dir
-    setup = cfgmod.build(cfg)
-    trial = cfgmod.build_trial(cfg, setup)
-    cfgmod.check_reachable(setup, trial)
-    hidden = bool(cfgmod.hidden_starts(setup, trial)[0])
+    setup = factory.build(cfg)
+    trial = factory.build_trial(cfg, setup)
+    factory.check_reachable(setup, trial)
+    hidden = bool(factory.hidden_starts(setup, trial)[0])
     if hidden:
         progress(
             "warning: trial: from the start the camera does not see every target corner (behind it or "
@@ -144,11 +144,7 @@ def run_study(
         f"# jvs run\n\nOutcome **{summary['outcome']}** after {summary['steps']} steps "
         f"({summary['steps'] * lp.dt:.2f} s): {summary['outcome_message']}. Final error at the tool: "
         f"{summary['rot_err_deg']:.3f}° / {summary['trans_err_mm']:.2f} mm; final d(T) "
-        f"{summary['d_final_px']:.2f} px.\n\n"
-        + sweep_line
-        + again
-        + "\n\n"
-        + "".join(f"![]({f})\n" for fig in figures for f in fig.files)
+        f"{summary['d_final_px']:.2f} px.\n\n" + sweep_line + again + "\n\n" + report.image_links(figures)
     )
     return report.Report(
         command="run",

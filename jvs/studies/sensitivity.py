@@ -146,7 +146,7 @@ def sensitivity_study(
             else ""
         )
         + "\n"
-        + "".join(f"![]({f})\n" for fig in figures for f in fig.files)
+        + report.image_links(figures)
     )
     return report.Report(
         command="sensitivity",

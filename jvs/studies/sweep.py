@@ -11,10 +11,10 @@ from collections.abc import Callable
 import numpy as np
 
 from jvs import config as cfgmod
-from jvs import outcomes, report, stats
+from jvs import factory, outcomes, report, stats
 
 
-def sweep_trials(cfg: cfgmod.Config, setup: cfgmod.Setup, n: int | None = None):
+def sweep_trials(cfg: cfgmod.Config, setup: factory.Setup, n: int | None = None):
     """The trials and named parameters of the ``sweep`` section (the first ``n`` draws when ``n``
     is given and the sweep has no grid: trial i's draws do not depend on how many are drawn)."""
     from jvs import sampling
@@ -43,7 +43,7 @@ PER_TRIAL_OUTPUT_BYTES = 8 * 64
 DRAW_FACTOR = 4
 
 
-def check_size(cfg: cfgmod.Config, setup: cfgmod.Setup) -> None:
+def check_size(cfg: cfgmod.Config, setup: factory.Setup) -> None:
     """Refuse, before anything is drawn, a sweep whose trials would not fit in memory
     (:class:`jvs.config.ConfigError`, one line naming the key that sets the trial count)."""
     import jax
@@ -64,10 +64,10 @@ def check_size(cfg: cfgmod.Config, setup: cfgmod.Setup) -> None:
         )
 
 
-def sweep_setup(cfg: cfgmod.Config) -> cfgmod.Setup:
+def sweep_setup(cfg: cfgmod.Config) -> factory.Setup:
     """The setup of a sweep config, checked to fit in memory (:func:`check_size`) before anything
     is drawn or written."""
-    setup = cfgmod.build(cfg)
+    setup = factory.build(cfg)
     check_size(cfg, setup)
     return setup
 
@@ -175,7 +175,7 @@ class Progress:
         self.say(f"{self.label}chunk {i}: {self.done}/{self.total} trials (ETA {eta:.0f} s)")
 
 
-def run_sweep(setup: cfgmod.Setup, trials, sw, out_dir: str, progress: Progress, bar: bool = False) -> dict:
+def run_sweep(setup: factory.Setup, trials, sw, out_dir: str, progress: Progress, bar: bool = False) -> dict:
     """:func:`jvs.sweep.sweep` of a config's trials, chunks in ``out_dir`` (a rerun resumes);
     its errors as :class:`jvs.config.ConfigError`, one line naming the key. Returns the metrics."""
     from jvs import sweep
@@ -203,7 +203,7 @@ def sweep_study(
     cfg: cfgmod.Config,
     out_dir: str,
     progress: Callable[[str], None] = lambda msg: None,
-    setup: cfgmod.Setup | None = None,
+    setup: factory.Setup | None = None,
     bar: bool = False,
 ) -> report.Report:
     """The sweep of ``cfg``'s ``sweep`` section.
@@ -226,9 +226,9 @@ def sweep_study(
 
     setup = setup or sweep_setup(cfg)
     trials, params = sweep_trials(cfg, setup)
-    cfgmod.check_reachable(setup, trials)
+    factory.check_reachable(setup, trials)
     n = sweep.batch_size(trials)
-    hidden = cfgmod.hidden_starts(setup, trials)
+    hidden = factory.hidden_starts(setup, trials)
     if hidden.any():
         progress(
             f"warning: sweep.distribution: {int(hidden.sum())} of {n} starts do not see every target corner "
@@ -284,7 +284,7 @@ def sweep_study(
         + (" (the first failure in transit)" if transit.size else "")
         + " with its trajectory and figures.",
     ]
-    markdown = "\n".join(lines) + "\n\n" + "".join(f"![]({f})\n" for fig in figures for f in fig.files)
+    markdown = "\n".join(lines) + "\n\n" + report.image_links(figures)
     return report.Report(
         command="sweep",
         summary=headline,

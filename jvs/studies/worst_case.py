@@ -11,7 +11,7 @@ from collections.abc import Callable
 import numpy as np
 
 from jvs import config as cfgmod
-from jvs import report, stats
+from jvs import factory, report, stats
 from jvs.studies.run import run_config, run_study
 
 
@@ -31,13 +31,13 @@ def worst_case_setup(cfg: cfgmod.Config):
     dtype = cfg.worst_case.dtype_for(cfg.loop.max_steps)
     if dtype == jnp.float64:
         jax.config.update("jax_enable_x64", True)
-    setup = cfgmod.build(cfg, dtype)
-    base = cfgmod.build_trial(cfg, setup)
-    cfgmod.check_reachable(setup, base)
+    setup = factory.build(cfg, dtype)
+    base = factory.build_trial(cfg, setup)
+    factory.check_reachable(setup, base)
     return dtype, setup, base, worst_case.search_loop_config(setup.loop)
 
 
-def replay_config(cfg: cfgmod.Config, z, setup: cfgmod.Setup, horizon: int, run_dir: str) -> cfgmod.Config:
+def replay_config(cfg: cfgmod.Config, z, setup: factory.Setup, horizon: int, run_dir: str) -> cfgmod.Config:
     """The ``jvs run`` config of the calibration error ``z`` (10,): ``cfg``'s trial with that
     calibration, ``horizon`` steps with the config's stop rule, written to ``run_dir``."""
     from jvs import worst_case
