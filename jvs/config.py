@@ -37,14 +37,15 @@ class ConfigError(ValueError):
     """A bad config value; the message names the dotted key and the value."""
 
 
-def _fail(key: str, msg: str):
+def fail(key: str, msg: str):
+    """Raise :class:`ConfigError` naming the dotted ``key``."""
     raise ConfigError(f"{key}: {msg}")
 
 
 def _require(section, name: str, ok: bool, rule: str) -> None:
     """Fail with ``name: must be <rule>, got <value>`` unless ``ok``."""
     if not ok:
-        _fail(name, f"must be {rule}, got {getattr(section, name)!r}")
+        fail(name, f"must be {rule}, got {getattr(section, name)!r}")
 
 
 # --------------------------------------------------------------------------- sections
@@ -82,12 +83,12 @@ class CameraConfig:
     def __post_init__(self):
         for name in ("fx", "fy"):
             if not getattr(self, name) > 0:
-                _fail(name, f"focal length must be > 0, got {getattr(self, name)!r}")
+                fail(name, f"focal length must be > 0, got {getattr(self, name)!r}")
         for name in ("width", "height"):
             if getattr(self, name) < 16:
-                _fail(name, f"image size must be ≥ 16 px, got {getattr(self, name)!r}")
+                fail(name, f"image size must be ≥ 16 px, got {getattr(self, name)!r}")
         if self.mode not in CAMERA_MODES:
-            _fail("mode", f"must be one of {list(CAMERA_MODES)}, got {self.mode!r}")
+            fail("mode", f"must be one of {list(CAMERA_MODES)}, got {self.mode!r}")
         _require(self, "psf_sigma_px", self.psf_sigma_px >= 0, "≥ 0")
         _require(self, "photometric_noise", self.photometric_noise >= 0, "≥ 0")
 
@@ -121,27 +122,27 @@ class TargetConfig:
 
     def __post_init__(self):
         if self.kind not in TARGET_KINDS:
-            _fail("kind", f"must be one of {list(TARGET_KINDS)}, got {self.kind!r}")
+            fail("kind", f"must be one of {list(TARGET_KINDS)}, got {self.kind!r}")
         if self.n_directions not in (4, 6):
-            _fail("n_directions", f"must be 4 or 6, got {self.n_directions!r}")
+            fail("n_directions", f"must be 4 or 6, got {self.n_directions!r}")
         _require(self, "scale", self.scale > 0, "> 0")
         _require(self, "distance_m", self.distance_m > 0, "> 0")
         _require(self, "side_m", self.side_m > 0, "> 0")
         _require(self, "n_points", self.n_points >= 3, "≥ 3")
         _require(self, "seed", self.seed >= 0, "≥ 0")
         if np.shape(self.half_extent_m) != (3,) or not all(h >= 0 for h in self.half_extent_m):
-            _fail("half_extent_m", f"must be 3 numbers ≥ 0, got {self.half_extent_m!r}")
+            fail("half_extent_m", f"must be 3 numbers ≥ 0, got {self.half_extent_m!r}")
         if self.kind == "points":
             if self.points is None:
-                _fail("points", "kind 'points' needs the list of (x, y, z) target points")
+                fail("points", "kind 'points' needs the list of (x, y, z) target points")
             if np.ndim(self.points) != 2 or np.shape(self.points)[1] != 3 or len(self.points) < 3:
-                _fail("points", f"must be a list of ≥ 3 [x, y, z] points, got {self.points!r}")
+                fail("points", f"must be a list of ≥ 3 [x, y, z] points, got {self.points!r}")
         elif self.points is not None:
-            _fail("points", f"is read only with kind 'points', not {self.kind!r}")
+            fail("points", f"is read only with kind 'points', not {self.kind!r}")
         if self.goal_image_px is not None and not (
             np.ndim(self.goal_image_px) == 2 and np.asarray(self.goal_image_px).shape[-1] == 2
         ):
-            _fail("goal_image_px", f"must be a list of [u, v] pixels, one per target point, got {self.goal_image_px!r}")
+            fail("goal_image_px", f"must be a list of [u, v] pixels, one per target point, got {self.goal_image_px!r}")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -168,20 +169,20 @@ class TrialConfig:
         if self.a_est is not None:
             a = np.asarray(self.a_est, dtype=float)
             if a.shape != (3, 3):
-                _fail("a_est", f"must be a 3x3 matrix, got {self.a_est!r}")
+                fail("a_est", f"must be a 3x3 matrix, got {self.a_est!r}")
             try:
                 from jvs import camera
 
                 camera.check_intrinsics(a, "matrix")
             except ValueError as e:
-                _fail("a_est", str(e))
+                fail("a_est", str(e))
             if abs(np.linalg.det(a)) < 1e-9:
-                _fail("a_est", f"is singular: {self.a_est!r}")
+                fail("a_est", f"is singular: {self.a_est!r}")
         for name in ("r_tilde_rotvec_deg", "t_tilde_m", "start_rotvec_deg", "start_trans_m"):
             if np.shape(getattr(self, name)) != (3,):
-                _fail(name, f"must have 3 entries, got {getattr(self, name)!r}")
+                fail(name, f"must have 3 entries, got {getattr(self, name)!r}")
         if np.linalg.norm(self.r_tilde_rotvec_deg) >= 180 or np.linalg.norm(self.start_rotvec_deg) >= 180:
-            _fail(
+            fail(
                 "r_tilde_rotvec_deg" if np.linalg.norm(self.r_tilde_rotvec_deg) >= 180 else "start_rotvec_deg",
                 "rotation angle must be < 180°",
             )
@@ -190,7 +191,7 @@ class TrialConfig:
         if self.key is not None and not (
             len(self.key) == 2 and all(float(k).is_integer() and 0 <= k < 2**32 for k in self.key)
         ):
-            _fail("key", f"must be two integers in [0, 2³²) (a raw PRNG key), got {self.key!r}")
+            fail("key", f"must be two integers in [0, 2³²) (a raw PRNG key), got {self.key!r}")
 
 
 PLANTS = ("kinematic", "arm", "mjx_arm")
@@ -216,11 +217,11 @@ class PlantConfig:
         from jvs.plants import arms
 
         if self.kind not in PLANTS:
-            _fail("kind", f"must be one of {list(PLANTS)}, got {self.kind!r}")
+            fail("kind", f"must be one of {list(PLANTS)}, got {self.kind!r}")
         if self.arm not in arms.ARMS:
-            _fail("arm", f"must be one of {list(arms.ARMS)}, got {self.arm!r}")
+            fail("arm", f"must be one of {list(arms.ARMS)}, got {self.arm!r}")
         if self.tool is not None and (np.shape(self.tool) != (6,) or not np.all(np.isfinite(self.tool))):
-            _fail("tool", f"must be null or 6 numbers [x, y, z (m), rx, ry, rz (deg)], got {self.tool!r}")
+            fail("tool", f"must be null or 6 numbers [x, y, z (m), rx, ry, rz (deg)], got {self.tool!r}")
         _require(self, "physics_dt", self.physics_dt > 0, "> 0")
 
 
@@ -234,9 +235,9 @@ class GridConfig:
 
     def __post_init__(self):
         if (self.x is None) != (self.y is None):
-            _fail("x" if self.x is None else "y", "a grid needs both axes x and y")
+            fail("x" if self.x is None else "y", "a grid needs both axes x and y")
         if self.x is not None and self.y is not None and set(self.x.targets) & set(self.y.targets):
-            _fail("y", f"the axes x ({self.x.name}) and y ({self.y.name}) set the same parameter")
+            fail("y", f"the axes x ({self.x.name}) and y ({self.y.name}) set the same parameter")
         _require(self, "per_cell", self.per_cell >= 1, "≥ 1")
 
 
@@ -268,7 +269,7 @@ class OutputConfig:
 
     def __post_init__(self):
         if not self.dir:
-            _fail("dir", "must be a non-empty path")
+            fail("dir", "must be a non-empty path")
         object.__setattr__(self, "dir", os.path.expanduser(self.dir))
 
 
@@ -297,26 +298,26 @@ def _gains_fields(law: str, given: dict) -> dict:
         key = f"control.{k}"
         if k not in out:
             if key in MOVED:
-                _fail(key, f"unknown gain of law {law!r}; moved to {MOVED[key]}")
+                fail(key, f"unknown gain of law {law!r}; moved to {MOVED[key]}")
             close = difflib.get_close_matches(str(k), list(out), n=1, cutoff=0.6)
             hint = f"did you mean {close[0]!r}? " if close else ""
-            _fail(key, f"unknown gain of law {law!r} ({hint}known: {', '.join(out)})")
+            fail(key, f"unknown gain of law {law!r} ({hint}known: {', '.join(out)})")
         if isinstance(out[k], float):
             if off_at_zero[k]:  # an option that 0 turns off (saturation, the adaptive gain's λ0)
                 if not (_is_number(v) and np.isfinite(v) and v >= 0):
-                    _fail(key, f"must be a number ≥ 0 (0: off), got {v!r}")
+                    fail(key, f"must be a number ≥ 0 (0: off), got {v!r}")
             elif not (_is_number(v) and np.isfinite(v) and v > 0):
-                _fail(key, f"must be a number > 0, got {v!r}")
+                fail(key, f"must be a number > 0, got {v!r}")
             out[k] = float(v)
         elif type(v) is not type(out[k]):
             rule = "true or false" if isinstance(out[k], bool) else f"a {type(out[k]).__name__}"
-            _fail(key, f"must be {rule}, got {v!r}")
+            fail(key, f"must be {rule}, got {v!r}")
         else:
             out[k] = v
     try:  # the gains' own checks (e.g. IBVS's interaction)
         dataclasses.replace(default, **{k: v for k, v in out.items() if not isinstance(v, float)})
     except ValueError as e:
-        _fail("control", str(e))
+        fail("control", str(e))
     return out
 
 
@@ -416,7 +417,7 @@ def _convert(tp, value, key: str):
         return tuple(value) if isinstance(value, list) else value
     if tp is dict:
         if not isinstance(value, dict):
-            _fail(key, f"must be a mapping, got {value!r}")
+            fail(key, f"must be a mapping, got {value!r}")
         return dict(value)
     if tp is Loop and not isinstance(value, Loop):
         return _build_loop(value, key)
@@ -424,30 +425,30 @@ def _convert(tp, value, key: str):
         if isinstance(value, tp):
             return value
         if not isinstance(value, dict):
-            _fail(key, f"must be a mapping, got {value!r}")
+            fail(key, f"must be a mapping, got {value!r}")
         return _build(tp, value, key)
     if tp is bool:
         if not isinstance(value, bool):
             yaml11 = isinstance(value, str) and value.lower() in ("yes", "no", "on", "off", "y", "n")
-            _fail(key, f"must be true or false, got {value!r}" + (" (YAML 1.2: yes/no/on/off are strings)" * yaml11))
+            fail(key, f"must be true or false, got {value!r}" + (" (YAML 1.2: yes/no/on/off are strings)" * yaml11))
         return value
     if tp is int:
         if _is_number(value) and float(value).is_integer():  # 1e2 is an integer too
             return int(value)
-        _fail(key, f"must be an integer, got {value!r}")
+        fail(key, f"must be an integer, got {value!r}")
     if tp is float:
         if not _is_number(value):
-            _fail(key, f"must be a number, got {value!r}")
+            fail(key, f"must be a number, got {value!r}")
         if not np.isfinite(value):
-            _fail(key, f"must be finite, got {value!r}")
+            fail(key, f"must be finite, got {value!r}")
         return float(value)
     if tp is str:
         if not isinstance(value, str):
-            _fail(key, f"must be a string, got {value!r}")
+            fail(key, f"must be a string, got {value!r}")
         return value
     if tp is tuple:
         if not isinstance(value, (list, tuple)):
-            _fail(key, f"must be a list, got {value!r}")
+            fail(key, f"must be a list, got {value!r}")
         out = []
         for i, v in enumerate(value):
             if isinstance(v, (list, tuple)):
@@ -455,7 +456,7 @@ def _convert(tp, value, key: str):
             elif _is_number(v) and np.isfinite(v):
                 out.append(float(v))
             else:
-                _fail(f"{key}[{i}]", f"must be a finite number, got {v!r}")
+                fail(f"{key}[{i}]", f"must be a finite number, got {v!r}")
         return tuple(out)
     raise TypeError(f"unsupported config type {tp!r} at {key}")  # a bug, not a user error
 
@@ -507,12 +508,12 @@ def _build(cls, data: dict, prefix: str, known=None) -> Any:
     hints = typing.get_type_hints(cls)
     names = {f.name for f in dataclasses.fields(cls)}
     if cls is GridConfig and isinstance(data, dict) and not data:
-        _fail(prefix or "grid", "an empty grid: give both axes x and y, or remove the grid")
+        fail(prefix or "grid", "an empty grid: give both axes x and y, or remove the grid")
     kwargs = {}
     for k, v in data.items():
         key = f"{prefix}.{k}" if prefix else str(k)
         if k not in names:
-            _fail(key, _unknown(key, k, names if known is None else known))
+            fail(key, _unknown(key, k, names if known is None else known))
         kwargs[k] = _convert(hints[k], v, key)
     missing = [
         f.name
@@ -520,7 +521,7 @@ def _build(cls, data: dict, prefix: str, known=None) -> Any:
         if f.name not in kwargs and f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING
     ]
     if missing:
-        _fail(prefix or "config", f"missing key(s) {', '.join(missing)}")
+        fail(prefix or "config", f"missing key(s) {', '.join(missing)}")
     try:
         return cls(**kwargs)
     except ConfigError as e:
@@ -548,14 +549,14 @@ def _build_strategy(registry: dict, current, value, key: str):
     one's) the given fields change the current object's (a preset's); null turns it off."""
     if value is None:
         if key.endswith(".rollout"):
-            _fail(key, f"must be a mapping with kind one of {list(registry)}, got null")
+            fail(key, f"must be a mapping with kind one of {list(registry)}, got null")
         return None
     if not isinstance(value, dict):
-        _fail(key, f"must be null or a mapping with a kind (one of {list(registry)}), got {value!r}")
+        fail(key, f"must be null or a mapping with a kind (one of {list(registry)}), got {value!r}")
     value = dict(value)
     kind = value.pop("kind", None if current is None else current.kind)
     if kind not in registry:
-        _fail(f"{key}.kind", f"must be one of {list(registry)}, got {kind!r}")
+        fail(f"{key}.kind", f"must be one of {list(registry)}, got {kind!r}")
     cls = registry[kind]
     fields = {}
     if current is not None and type(current) is cls:
@@ -568,11 +569,11 @@ def _build_loop(value, key: str) -> Loop:
     """The ``loop:`` section: a recipe (``preset:``, default the core's defaults) with the given
     fields on top; nested sections (``horizon: {max_steps: ...}``) change single fields."""
     if not isinstance(value, dict):
-        _fail(key, f"must be a mapping, got {value!r}")
+        fail(key, f"must be a mapping, got {value!r}")
     value = dict(value)
     preset = value.pop("preset", None)
     if preset is not None and preset not in recipes.RECIPES:
-        _fail(f"{key}.preset", f"must be one of {list(recipes.RECIPES)}, got {preset!r}")
+        fail(f"{key}.preset", f"must be one of {list(recipes.RECIPES)}, got {preset!r}")
     base = Loop() if preset is None else recipes.RECIPES[preset]
     names = [f.name for f in dataclasses.fields(Loop)]
     hints = typing.get_type_hints(Loop)
@@ -580,7 +581,7 @@ def _build_loop(value, key: str) -> Loop:
     for k, v in value.items():
         sub = f"{key}.{k}"
         if k not in names:
-            _fail(sub, _unknown(sub, k, names + ["preset"]))
+            fail(sub, _unknown(sub, k, names + ["preset"]))
         if k in LOOP_STRATEGIES:
             current = getattr(base, k)
             if k == "stop" and current is None:  # fields of the law's own rule
@@ -591,7 +592,7 @@ def _build_loop(value, key: str) -> Loop:
             changes[k] = _build_strategy(LOOP_STRATEGIES[k], current, v, sub)
         elif dataclasses.is_dataclass(hints[k]):
             if not isinstance(v, dict):
-                _fail(sub, f"must be a mapping, got {v!r}")
+                fail(sub, f"must be a mapping, got {v!r}")
             current = getattr(base, k)
             changes[k] = _build(
                 hints[k], {**{f.name: getattr(current, f.name) for f in dataclasses.fields(current)}, **v}, sub
@@ -611,7 +612,7 @@ def _set_dotted(data: dict, dotted: str, value) -> None:
     node = data
     for p in parts[:-1]:
         if not isinstance(node.get(p, {}), dict):
-            _fail(dotted, f"cannot set a sub-key of {p!r}, which is not a mapping")
+            fail(dotted, f"cannot set a sub-key of {p!r}, which is not a mapping")
         node = node.setdefault(p, {})
     node[parts[-1]] = value
 
@@ -663,7 +664,7 @@ def _check_uses(data: dict, command: str) -> None:
         if section not in uses:
             if section in {f.name for f in dataclasses.fields(Config)}:
                 readers = [c for c, u in USES.items() if section in u]
-                _fail(
+                fail(
                     str(section),
                     f"`jvs {command}` does not read this section (it is for "
                     f"{', '.join('`jvs ' + c + '`' for c in readers)}); remove it or use that command",
@@ -673,7 +674,7 @@ def _check_uses(data: dict, command: str) -> None:
         if keys is not None and isinstance(value, dict):
             for k in value:
                 if k not in keys:
-                    _fail(
+                    fail(
                         f"{section}.{k}",
                         f"`jvs {command}` does not read this key (it reads "
                         f"{', '.join(f'{section}.{x}' for x in sorted(keys))}); remove it",
@@ -695,7 +696,7 @@ def from_dict(data: dict | None, overrides: Sequence[str] = (), command: str | N
     data = copy.deepcopy(data)
     made_by = data.pop("command", None)  # a run folder's config.yaml records its command
     if command is not None and made_by is not None and made_by != command:
-        _fail("command", f"this config was written by `jvs {made_by}`, not `jvs {command}`")
+        fail("command", f"this config was written by `jvs {made_by}`, not `jvs {command}`")
     for o in overrides:
         key, value = parse_override(o)
         _set_dotted(data, key, value)

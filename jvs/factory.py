@@ -13,12 +13,8 @@ from typing import Any
 
 import numpy as np
 
-from jvs.config import Config, ConfigError, TargetConfig
+from jvs.config import Config, ConfigError, TargetConfig, fail
 from jvs.loop import Loop
-
-
-def _fail(key: str, msg: str):
-    raise ConfigError(f"{key}: {msg}")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -57,7 +53,7 @@ def build_scene(cfg: Config, dtype=None):
         goal = _goal_from_image(cfg.target, cam_true, target, goal)
     scene = loop.Scene(camera=cam_true, target=target, goal_camera=goal, imaging=imaging)
     if imaging is not None and not target.edges:
-        _fail("camera.mode", f"'image' renders the target's edges; target.kind {cfg.target.kind!r} has none")
+        fail("camera.mode", f"'image' renders the target's edges; target.kind {cfg.target.kind!r} has none")
     # What the estimator needs, said now (a law that needs no pose estimate runs none).
     from jvs import control, epipolar
 
@@ -66,18 +62,18 @@ def build_scene(cfg: Config, dtype=None):
         try:
             law.check_target(target)
         except ValueError as e:
-            _fail("target", f"{e} (loop.law={cfg.loop.law!r})")
+            fail("target", f"{e} (loop.law={cfg.loop.law!r})")
     if law.needs_estimate:
         est = epipolar.ESTIMATORS[cfg.loop.estimator]
         try:
             targets.check_for_estimator(target, cfg.loop.estimator, est.needs_lines, est.min_points)
         except ValueError as e:
-            _fail("target", f"{e} (loop.estimator={cfg.loop.estimator!r}, loop.law={cfg.loop.law!r})")
+            fail("target", f"{e} (loop.estimator={cfg.loop.estimator!r}, loop.law={cfg.loop.law!r})")
     # The goal image must show the whole target, or every trial would end at step 0.
     points = scene.goal_camera.inverse().apply(scene.target.corners)
     _, valid = camera.project(scene.camera, points)
     if not bool(jnp.all(valid)):
-        _fail(
+        fail(
             "target",
             f"the goal camera does not see the whole target ({int(jnp.sum(~valid))} of "
             f"{valid.shape[0]} corners outside the {c.width}x{c.height} image or behind the camera): "
@@ -142,7 +138,7 @@ def _goal_from_image(t: TargetConfig, cam_true, target, guess):
     px = np.asarray(t.goal_image_px, np.float64)
     pts = np.asarray(target.corners, np.float64)
     if px.shape[0] != pts.shape[0]:
-        _fail("target.goal_image_px", f"needs one [u, v] per target point ({pts.shape[0]}), got {px.shape[0]}")
+        fail("target.goal_image_px", f"needs one [u, v] per target point ({pts.shape[0]}), got {px.shape[0]}")
     a = np.asarray(cam_true.a, np.float64)
 
     def residual(x):  # in float64 numpy: finite differences need it
@@ -154,7 +150,7 @@ def _goal_from_image(t: TargetConfig, cam_true, target, guess):
     sol = least_squares(residual, x0, method="lm")
     rms = float(np.sqrt(np.mean(sol.fun**2)))
     if not sol.success or rms > 0.5:
-        _fail("target.goal_image_px", f"no camera pose sees the target points there (RMS reprojection {rms:.3g} px)")
+        fail("target.goal_image_px", f"no camera pose sees the target points there (RMS reprojection {rms:.3g} px)")
     dtype = cam_true.a.dtype
     x = sol.x
     return lie.Pose(lie.so3_exp(jnp.asarray(x[:3], dtype)), jnp.asarray(x[3:], dtype))

@@ -25,14 +25,13 @@ jax.config.update("jax_enable_x64", True)
 # Most of the suite's compiles repeat: the same recipes at the same shapes in many modules and in
 # both pytest-xdist workers. A persistent compilation cache shared by the workers compiles each
 # once per run (and not at all on a rerun with unchanged code: entries are keyed by the HLO, the
-# flags and the JAX version; at most 2 GiB). JVS_TEST_JAX_CACHE picks the folder; "off" turns it off.
+# flags and the JAX version; it grows with each change of code: delete it at will).
+# JVS_TEST_JAX_CACHE picks the folder; "off" turns it off.
 _cache = os.environ.get("JVS_TEST_JAX_CACHE", os.path.join(os.path.dirname(__file__), "..", ".pytest_cache", "jax"))
 if _cache != "off":
     jax.config.update("jax_compilation_cache_dir", os.path.abspath(_cache))
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
     jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
-    if "jax_compilation_cache_max_size" in jax.config.values:  # least recently used entries go
-        jax.config.update("jax_compilation_cache_max_size", 2 * 2**30)
 
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
