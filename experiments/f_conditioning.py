@@ -7,8 +7,9 @@ both images (the same noisy pixels for every method). Methods:
 
 * ``gram``: the previous jvs eight-point (null vector of DᵀD by inverse iteration);
 * ``qr``: ``jvs.fundamental.fundamental_matrix`` (QR of D, inverse iteration through R);
-* ``qr_jacobi``: the same with the one-sided Jacobi SVD of R;
-* ``qr+sampson``: ``fundamental.fundamental_matrix(refine=SAMPSON_ITERATIONS)``;
+* ``qr_jacobi``: the same with the one-sided Jacobi SVD of R (``f_research.null_vector_jacobi``);
+* ``qr+sampson``: ``f_research.fundamental_matrix_refined`` (the eight-point, then
+  ``SAMPSON_ITERATIONS`` Levenberg–Marquardt steps on the Sampson error);
 * ``svd``: numpy's SVD eight-point (LAPACK gesdd, in the same dtype), Hartley-normalised;
 * ``cv_8pt``, ``cv_lmeds``: ``cv2.findFundamentalMat`` with FM_8POINT / FM_LMEDS (float64 input;
   OpenCV's own precision, listed under both dtypes).
@@ -36,6 +37,7 @@ import jax
 jax.config.update("jax_enable_x64", True)
 
 import cv2
+import f_research as fr
 import jax.numpy as jnp
 import numpy as np
 from scipy.spatial.transform import Rotation
@@ -151,16 +153,10 @@ def sampson_rms(f, x1, x2):
 
 def jax_methods(dtype):
     return {
-        "gram": jax.jit(jax.vmap(lambda a, b: fm._frobenius_unit(_eight_point_with(a, b, _gram_null)))),
+        "gram": jax.jit(jax.vmap(lambda a, b: fm.frobenius_unit(_eight_point_with(a, b, _gram_null)))),
         "qr": jax.jit(jax.vmap(fm.fundamental_matrix)),
-        "qr_jacobi": jax.jit(
-            jax.vmap(
-                lambda a, b: fm._frobenius_unit(
-                    _eight_point_with(a, b, lambda d: ns.smallest_right_singular_vector(d, method="jacobi"))
-                )
-            )
-        ),
-        "qr+sampson": jax.jit(jax.vmap(lambda a, b: fm.fundamental_matrix(a, b, refine=fm.SAMPSON_ITERATIONS))),
+        "qr_jacobi": jax.jit(jax.vmap(lambda a, b: fm.frobenius_unit(_eight_point_with(a, b, fr.null_vector_jacobi)))),
+        "qr+sampson": jax.jit(jax.vmap(fr.fundamental_matrix_refined)),
     }
 
 
@@ -241,16 +237,16 @@ def timing(batch: int, repeats: int) -> None:
             (d,),
         ),
         "null vector, qr + jacobi (8 sweeps)": (
-            jax.jit(jax.vmap(lambda d: ns.smallest_right_singular_vector(d, method="jacobi"))),
+            jax.jit(jax.vmap(fr.null_vector_jacobi)),
             (d,),
         ),
         "F, Gram eight-point (previous jvs)": (
-            jax.jit(jax.vmap(lambda u, v: fm._frobenius_unit(_eight_point_with(u, v, _gram_null)))),
+            jax.jit(jax.vmap(lambda u, v: fm.frobenius_unit(_eight_point_with(u, v, _gram_null)))),
             (x1, x2),
         ),
         "F, fundamental.fundamental_matrix": (jax.jit(jax.vmap(fm.fundamental_matrix)), (x1, x2)),
-        "F, fundamental.fundamental_matrix(refine=6)": (
-            jax.jit(jax.vmap(lambda u, v: fm.fundamental_matrix(u, v, refine=fm.SAMPSON_ITERATIONS))),
+        "F, f_research.fundamental_matrix_refined (6 LM steps)": (
+            jax.jit(jax.vmap(fr.fundamental_matrix_refined)),
             (x1, x2),
         ),
     }
@@ -270,10 +266,7 @@ def timing(batch: int, repeats: int) -> None:
 def sweeps_check(seed: int) -> None:
     """Null-vector error against numpy's SVD vs Jacobi sweeps / inverse squarings (JACOBI_SWEEPS)."""
     rng = np.random.default_rng(seed)
-    jac = {
-        s: jax.jit(jax.vmap(lambda d, s=s: ns.smallest_right_singular_vector(d, "jacobi", sweeps=s)))
-        for s in (5, 6, 7, 8)
-    }
+    jac = {s: jax.jit(jax.vmap(lambda d, s=s: fr.null_vector_jacobi(d, sweeps=s))) for s in (5, 6, 7, 8)}
     inv = {s: jax.jit(jax.vmap(lambda d, s=s: ns.smallest_right_singular_vector(d, squarings=s))) for s in (5, 8)}
     gram = jax.jit(jax.vmap(lambda d: lie.smallest_eigvec_psd(lie.gram(d))))
     for dtype in (np.float64, np.float32):
@@ -302,10 +295,10 @@ def sweeps_check(seed: int) -> None:
 def lm_iterations(seed: int) -> None:
     """Mean Sampson cost after k LM iterations over the eight-point's (SAMPSON_ITERATIONS)."""
     p1, a = scene_points()
-    cost = jax.jit(jax.vmap(lambda f, u, v: jnp.sum(fm.sampson_errors(f, u, v) ** 2)))
+    cost = jax.jit(jax.vmap(lambda f, u, v: jnp.sum(fr.sampson_errors(f, u, v) ** 2)))
     f8 = jax.jit(jax.vmap(fm.fundamental_matrix))
     fns = {
-        k: jax.jit(jax.vmap(lambda f, u, v, k=k: fm.refine_fundamental_sampson(f, u, v, iterations=k)))
+        k: jax.jit(jax.vmap(lambda f, u, v, k=k: fr.refine_fundamental_sampson(f, u, v, iterations=k)))
         for k in (1, 2, 3, 4, 6, 10)
     }
     for sigma in (0.1, 0.5, 1.0):

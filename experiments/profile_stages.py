@@ -6,6 +6,7 @@ python experiments/profile_stages.py --batch 4096 [--cost]
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import time
 
 import jax
@@ -14,7 +15,7 @@ import soa
 
 from jvs import camera as cam
 from jvs import epipolar as ep
-from jvs import lie, loop
+from jvs import handover, lie, loop
 
 
 def main(argv=None):
@@ -43,6 +44,10 @@ def main(argv=None):
     f = jax.jit(jax.vmap(ep.fundamental_matrix))(m1.corners, m2.corners)
     ctxs = jax.jit(jax.vmap(lambda g: ep.make_context(a, g, tg.lines_by_direction)))(m1)
 
+    ests = jax.jit(jax.vmap(ep.estimate_vanishing))(ctxs, m2, keys)
+    gains = handover.HandoverGains.default(a.dtype)
+    prepared = jax.jit(jax.vmap(lambda c: dataclasses.replace(c, law_data=handover.prepare(gains, c))))(ctxs)
+
     def last(x):
         return jnp.moveaxis(x, 0, -1)
 
@@ -58,6 +63,16 @@ def main(argv=None):
         ),
         "goal context (once per trial)": (jax.vmap(lambda g: ep.make_context(a, g, tg.lines_by_direction)), (m1,)),
         "whole estimate (context given)": (jax.vmap(ep.estimate_vanishing), (ctxs, m2, keys)),
+        # the hand-over law: its near law's L̂ and least squares rebuilt each step, or prepared
+        # once per trial (jvs.control.Law.prepare, in ctx.law_data), as the loop runs it
+        "handover law, L̂⁺ rebuilt each step": (
+            jax.vmap(lambda c, m, e: handover.handover_control(gains, c, m, e)),
+            (ctxs, m2, ests),
+        ),
+        "handover law, L̂⁺ prepared per trial": (
+            jax.vmap(lambda c, m, e: handover.handover_control(gains, c, m, e)),
+            (prepared, m2, ests),
+        ),
         # struct-of-arrays forms (experiments/soa.py): inputs already batch-last, except the whole estimate,
         # which moves the batch axis itself (as it does inside the loop)
         "SoA vanishing points": (

@@ -567,6 +567,9 @@ class Law(NamedTuple):
         relative pose in ``ctx.truth`` (analysis options only, e.g. IBVS's ``depth: true``).
       check_target: optional ``check_target(target)`` raising ``ValueError`` for a target the law
         itself cannot use (config time; :mod:`jvs.config` names the key).
+      prepare: optional ``prepare(gains, ctx) -> pytree``, what the law computes once per trial
+        from the goal image and ``a_est`` alone; the loop puts it in ``ctx.law_data`` before the
+        first step (a law must also run on a context without it: ``ctx.law_data`` None).
     """
 
     command: Callable[[Any, Context, Measurement, Estimate], jax.Array]
@@ -577,6 +580,7 @@ class Law(NamedTuple):
     stop: Any = PoseStop()
     reads_truth: Callable[[Any], bool] = _never
     check_target: Callable[[Any], None] | None = None
+    prepare: Callable[[Any, Context], Any] | None = None
 
 
 #: Name → law. A new law is one function of the signature above plus one line here.

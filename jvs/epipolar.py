@@ -29,7 +29,7 @@ from __future__ import annotations
 
 import dataclasses
 from collections.abc import Callable
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -375,6 +375,8 @@ class Context:
       lines_by_direction: static (K, L) edge indices of each line direction (the target's).
       truth: the true relative pose, set per step by the loop only for an estimator that
         declares ``reads_truth``; None otherwise.
+      law_data: the control law's own per-trial constants (:attr:`jvs.control.Law.prepare`, set
+        by the loop), or None.
     """
 
     a_est: jax.Array
@@ -387,6 +389,7 @@ class Context:
     noise_px: jax.Array
     lines_by_direction: tuple = dataclasses.field(metadata=dict(static=True))
     truth: Truth | None = None
+    law_data: Any = None
 
 
 def make_context(a_est: jax.Array, goal: cam.Measurement, lines_by_direction=()) -> Context:

@@ -159,44 +159,72 @@ def goal_lines(goal: Measurement) -> jax.Array:
     return jax.vmap(epipolar.fit_line)(goal.edge_samples)
 
 
-def error_and_interaction(
-    ctx: Context, current: Measurement, z_goal, features: str = "edges"
-) -> tuple[jax.Array, jax.Array]:
-    """The feature error e (px) against the goal image and its interaction L̂ at the goal image.
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class NearLaw:
+    """The near law's constants of a trial, from the goal image, ``a_est`` and Ẑ alone
+    (:func:`prepare`; the loop computes them once, into ``ctx.law_data``).
+
+    Attributes:
+      pinv: (6, M) ``L̂⁺ = (L̂ᵀL̂)⁻¹L̂ᵀ``, the least squares of the goal image's interaction L̂
+        (full column rank for ≥ 3 non-collinear points); rows (v, ω) of the camera twist.
+      lines: (E, 3) the goal image's edge lines (pixels, unit normals), or None for "corners".
+    """
+
+    pinv: jax.Array
+    lines: jax.Array | None
+
+
+def goal_interaction(ctx: Context, z_goal, features: str = "edges") -> tuple[jax.Array, jax.Array | None]:
+    """The interaction L̂ (px per unit twist) of the goal image's features, and its edge lines.
 
     Args:
       ctx: the trial's context (``a_est``, the goal image).
-      current: the current image.
       z_goal: () assumed depth Ẑ (m) of every goal feature (L̂'s translation columns scale as 1/Ẑ),
         or (N + E·S,) one per corner and then per edge sample (analysis: the true depths).
       features: "corners" or "edges".
 
     Returns:
-      ``(e, l_hat)``: (M,) and (M, 6), columns (v, ω) of the camera twist; M = 2N for
-      "corners", 2N + E·S for "edges" (N corners, E edges of S samples).
+      ``(l_hat, lines)``: (M, 6), columns (v, ω) of the camera twist, M = 2N for "corners",
+      2N + E·S for "edges" (N corners, E edges of S samples); and the (E, 3) goal lines
+      (:func:`goal_lines`), None for "corners" or a target without edges.
     """
     k2 = ctx.a_est[:2, :2]
-    corners = ctx.goal.corners
-    n = corners.shape[0]
-    z = jnp.broadcast_to(z_goal, (n + current.edge_samples.shape[0] * current.edge_samples.shape[1],))
-    e = (current.corners - corners).reshape(-1)
-    l_hat = _pixel_interaction(k2, _normalised(ctx, corners), z[:n])
-    l_hat = l_hat.reshape(-1, 6)
-    if features == "edges" and current.edge_samples.shape[0] > 0:
-        lines = goal_lines(ctx.goal)  # (E, 3), ‖l[:2]‖ = 1
-        goal_pts = ctx.goal.edge_samples  # (E, S, 2)
-        n_e, n_s = goal_pts.shape[:2]
-        dist = jnp.einsum("esk,ek->es", current.edge_samples, lines[:, :2]) + lines[:, None, 2]
-        l_pts = _pixel_interaction(k2, _normalised(ctx, goal_pts.reshape(-1, 2)), z[n:]).reshape(n_e, n_s, 2, 6)
-        rows = jnp.einsum("ek,eskc->esc", lines[:, :2], l_pts)
-        e = jnp.concatenate([e, dist.reshape(-1)])
-        l_hat = jnp.concatenate([l_hat, rows.reshape(-1, 6)])
-    return e, l_hat
+    corners, goal_pts = ctx.goal.corners, ctx.goal.edge_samples  # (N, 2), (E, S, 2)
+    n, (n_e, n_s) = corners.shape[0], goal_pts.shape[:2]
+    z = jnp.broadcast_to(z_goal, (n + n_e * n_s,))
+    l_hat = _pixel_interaction(k2, _normalised(ctx, corners), z[:n]).reshape(-1, 6)
+    if features != "edges" or n_e == 0:
+        return l_hat, None
+    lines = goal_lines(ctx.goal)  # (E, 3), ‖l[:2]‖ = 1
+    l_pts = _pixel_interaction(k2, _normalised(ctx, goal_pts.reshape(-1, 2)), z[n:]).reshape(n_e, n_s, 2, 6)
+    rows = jnp.einsum("ek,eskc->esc", lines[:, :2], l_pts)
+    return jnp.concatenate([l_hat, rows.reshape(-1, 6)]), lines
 
 
-def _least_squares(e: jax.Array, l_hat: jax.Array) -> jax.Array:
-    """``L̂⁺ e`` by the normal equations (L̂ has full column rank for ≥ 3 non-collinear points)."""
-    return jnp.linalg.solve(l_hat.T @ l_hat, l_hat.T @ e)
+def feature_error(ctx: Context, current: Measurement, lines: jax.Array | None) -> jax.Array:
+    """(M,) the error e (px) of the current image against the goal image: the corners'
+    ``s − s*`` (2N,), then with ``lines`` (E, 3) each edge sample's distance to its goal line."""
+    e = (current.corners - ctx.goal.corners).reshape(-1)
+    if lines is None:
+        return e
+    dist = jnp.einsum("esk,ek->es", current.edge_samples, lines[:, :2]) + lines[:, None, 2]
+    return jnp.concatenate([e, dist.reshape(-1)])
+
+
+def error_and_interaction(
+    ctx: Context, current: Measurement, z_goal, features: str = "edges"
+) -> tuple[jax.Array, jax.Array]:
+    """The feature error e (px) against the goal image (:func:`feature_error`) and its
+    interaction L̂ at the goal image (:func:`goal_interaction`): (M,) and (M, 6)."""
+    l_hat, lines = goal_interaction(ctx, z_goal, features)
+    return feature_error(ctx, current, lines), l_hat
+
+
+def prepare(gains: HandoverGains, ctx: Context) -> NearLaw:
+    """The near law's per-trial constants (:class:`NearLaw`): L̂⁺ by the normal equations."""
+    l_hat, lines = goal_interaction(ctx, gains.z_goal, gains.features)
+    return NearLaw(pinv=jnp.linalg.solve(l_hat.T @ l_hat, l_hat.T), lines=lines)
 
 
 def rms_corner_error(ctx: Context, current: Measurement) -> jax.Array:
@@ -222,8 +250,8 @@ def rotation_signal(ctx: Context, est: Estimate) -> jax.Array:
 def near_control(gains: HandoverGains, ctx: Context, current: Measurement, est: Estimate) -> jax.Array:
     """(6,) the near law's body twist ``(ω, v)``: ``(v, ω) = −λ L̂⁺ e``, and with ``rotation: h_inf``
     also ``ω −= k_rot vee((M − Mᵀ)/2)`` (see the module docstring)."""
-    e, l_hat = error_and_interaction(ctx, current, gains.z_goal, gains.features)
-    xi = _least_squares(e, l_hat)  # (v, ω)
+    near = ctx.law_data if isinstance(ctx.law_data, NearLaw) else prepare(gains, ctx)
+    xi = near.pinv @ feature_error(ctx, current, near.lines)  # (v, ω) = L̂⁺ e
     omega = -gains.k * xi[3:]
     if gains.rotation == "h_inf":
         omega = omega - gains.k_rot * rotation_signal(ctx, est)
@@ -375,6 +403,7 @@ control.LAWS["handover"] = control.Law(
     HandoverGains.default,
     stop=HandoverStop(),
     check_target=control.require_three_points,
+    prepare=prepare,
 )
 
 

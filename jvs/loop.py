@@ -476,6 +476,9 @@ def prepare(scene: Scene, trial: Trial, loop: Loop) -> Prepared:
     key_goal, key_run = jax.random.split(trial.key)
     goal_meas = goal_measurement(scene, trial, loop, samples, key_goal)
     ctx = epipolar.make_context(trial.calibration.a_est, goal_meas, scene.target.lines_by_direction)
+    law = control.LAWS[loop.law]
+    if law.prepare is not None:  # the law's own constants of the trial (goal image, a_est)
+        ctx = dataclasses.replace(ctx, law_data=law.prepare(trial.gains, ctx))
     rule, floor = stop_rule(loop), noise_floor_inputs(scene, trial, loop, ctx)
     look = None
     if loop.endgame is not None:  # per look level: the thresholds of a mean of that many frames

@@ -1,4 +1,6 @@
-"""jvs.nullspace against numpy's SVD, the true F, OpenCV, and at its singular points.
+"""jvs.nullspace and jvs.fundamental against numpy's SVD, the true F, OpenCV, and at their singular
+points; beside them the research paths of ``experiments/f_research.py`` (the Jacobi null vector,
+the Sampson refinement), whose cases run in the slow tier.
 
 Ground truth is independent of the library: poses are drawn here, pixels projected in numpy with
 the default camera (f = 500 px, 640 × 480) looking at the 24 corners of ``paper_target`` from
@@ -20,6 +22,9 @@ The file takes about 3 CPU-minutes (mostly XLA compiles of ~25 programs; measure
 
 from __future__ import annotations
 
+import os
+import sys
+
 import cv2
 import jax
 import jax.numpy as jnp
@@ -31,6 +36,9 @@ from scipy.spatial.transform import Rotation
 from jvs import fundamental as fm
 from jvs import linalg, targets
 from jvs import nullspace as ns
+
+sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "experiments"))
+import f_research as fr  # noqa: E402  (experiments/f_research.py: not part of the package)
 
 JAX_STRICT_PROMOTION = True  # conftest: strict dtype promotion for this module
 
@@ -71,15 +79,19 @@ def _ill_conditioned(rng, n_mat, n_rows, kappa, gap):
 def null_fns():
     return {
         "inverse": jax.jit(jax.vmap(ns.smallest_right_singular_vector)),
-        "jacobi": jax.jit(jax.vmap(lambda d: ns.smallest_right_singular_vector(d, method="jacobi"))),
+        "jacobi": jax.jit(jax.vmap(fr.null_vector_jacobi)),
         "gram": jax.jit(jax.vmap(lambda d: linalg.smallest_eigvec_psd(linalg.gram(d)))),
     }
 
 
+#: the package's null vector and the research path's, by name
+NULL_VECTOR = {"inverse": ns.smallest_right_singular_vector, "jacobi": fr.null_vector_jacobi}
+JACOBI = pytest.param("jacobi", marks=pytest.mark.slow)
+
 # --------------------------------------------------------------------------- null vector
 
 
-@pytest.mark.parametrize("method", ["inverse", "jacobi"])
+@pytest.mark.parametrize("method", ["inverse", JACOBI])
 @pytest.mark.parametrize("dtype", [np.float64, np.float32])
 def test_null_vector_against_numpy_svd(null_fns, method, dtype):
     rng = np.random.default_rng(3)
@@ -115,20 +127,24 @@ def test_null_vector_shapes_and_exact_null_space(null_fns):
     d5 = rng.normal(size=(5, 9))
     v5 = np.asarray(jax.jit(ns.smallest_right_singular_vector)(jnp.asarray(d5)))
     assert np.linalg.norm(v5) == pytest.approx(1.0) and np.abs(d5 @ v5).max() < 1e-12
-    # Singular values of the Jacobi SVD against numpy.
-    d = rng.normal(size=(24, 9))
-    np.testing.assert_allclose(jax.jit(ns.singular_values)(jnp.asarray(d)), np.linalg.svd(d)[1], rtol=1e-12)
+
+
+@pytest.mark.slow
+def test_jacobi_singular_values_against_numpy():
+    d = np.random.default_rng(4).normal(size=(24, 9))
+    np.testing.assert_allclose(jax.jit(fr.singular_values)(jnp.asarray(d)), np.linalg.svd(d)[1], rtol=1e-12)
 
 
 @pytest.mark.parametrize(
-    ("method", "dtype"), [("inverse", np.float64), ("inverse", np.float32), ("jacobi", np.float32)]
+    ("method", "dtype"),
+    [("inverse", np.float64), ("inverse", np.float32), pytest.param("jacobi", np.float32, marks=pytest.mark.slow)],
 )
 def test_null_vector_zero_and_rank_deficient_input(method, dtype):
     rng = np.random.default_rng(5)
     c = jnp.asarray(rng.normal(size=9), dtype)
 
     def value_and_grad(d):
-        v, vjp = jax.vjp(lambda d: ns.smallest_right_singular_vector(d, method=method), d)
+        v, vjp = jax.vjp(NULL_VECTOR[method], d)
         return v, vjp(c)[0]
 
     zero = np.zeros((24, 9))
@@ -141,12 +157,12 @@ def test_null_vector_zero_and_rank_deficient_input(method, dtype):
     assert np.linalg.norm(rank4 @ v[1]) < (1e-12 if dtype == np.float64 else 1e-4) * np.linalg.norm(rank4)
 
 
-@pytest.mark.parametrize("method", ["inverse", "jacobi"])
+@pytest.mark.parametrize("method", ["inverse", JACOBI])
 def test_null_vector_gradient_matches_finite_differences(method):
     rng = np.random.default_rng(6)
     d = jnp.asarray(_ill_conditioned(rng, 1, 12, 10.0, gap=0.5)[0])
     c = jnp.asarray(rng.normal(size=9))
-    fn = jax.jit(lambda d: jnp.sum(c * ns.smallest_right_singular_vector(d, method=method)))
+    fn = jax.jit(lambda d: jnp.sum(c * NULL_VECTOR[method](d)))
     check_grads(fn, (d,), order=1, modes=("rev",), eps=1e-6, atol=1e-6, rtol=1e-6)
 
 
@@ -175,7 +191,7 @@ def _scene_pixels(rng, n, baseline_m, sigma, max_angle=np.deg2rad(3.0)):
     return x1, x2, f_true
 
 
-_sampson_cost_jit = jax.jit(jax.vmap(lambda f, a, b: jnp.sum(fm.sampson_errors(f, a, b) ** 2)))
+_sampson_cost_jit = jax.jit(jax.vmap(lambda f, a, b: jnp.sum(fr.sampson_errors(f, a, b) ** 2)))
 
 
 def _sampson_cost(f, x1, x2):
@@ -186,7 +202,7 @@ def _sampson_cost(f, x1, x2):
 def f_fns():
     return {
         "qr": jax.jit(jax.vmap(fm.fundamental_matrix)),
-        "qr_refined": jax.jit(jax.vmap(lambda a, b: fm.fundamental_matrix(a, b, refine=fm.SAMPSON_ITERATIONS))),
+        "qr_refined": jax.jit(jax.vmap(fr.fundamental_matrix_refined)),
         "gram": jax.jit(jax.vmap(_f_gram)),
     }
 
@@ -228,12 +244,20 @@ def test_f_exact_noise_free_float64(f_fns):
     rng = np.random.default_rng(9)
     for b in (1e-3, 5e-3, 2e-2, 1e-1):
         x1, x2, f_true = _scene_pixels(rng, 8, b, 0.0)
-        for name in ("qr", "qr_refined"):
-            f = np.asarray(f_fns[name](jnp.asarray(x1), jnp.asarray(x2)))
-            assert _sign_free(f, f_true).max() < EXACT_TOL_F64, (name, b)
-            # eq 5 convention: x_targetᵀ F x_current = 0
-            h1, h2 = np.c_[x1[0], np.ones(24)], np.c_[x2[0], np.ones(24)]
-            assert np.abs(np.einsum("ni,ij,nj->n", h1, f[0], h2)).max() < 1e-9
+        f = np.asarray(f_fns["qr"](jnp.asarray(x1), jnp.asarray(x2)))
+        assert _sign_free(f, f_true).max() < EXACT_TOL_F64, b
+        # eq 5 convention: x_targetᵀ F x_current = 0
+        h1, h2 = np.c_[x1[0], np.ones(24)], np.c_[x2[0], np.ones(24)]
+        assert np.abs(np.einsum("ni,ij,nj->n", h1, f[0], h2)).max() < 1e-9
+
+
+@pytest.mark.slow
+def test_sampson_refinement_keeps_an_exact_f_exact(f_fns):
+    rng = np.random.default_rng(9)
+    for b in (1e-3, 1e-1):
+        x1, x2, f_true = _scene_pixels(rng, 4, b, 0.0)
+        f = np.asarray(f_fns["qr_refined"](jnp.asarray(x1), jnp.asarray(x2)))
+        assert _sign_free(f, f_true).max() < EXACT_TOL_F64, b
 
 
 @pytest.mark.slow
@@ -245,7 +269,7 @@ def test_f_weights_drop_points():
     bad[:3] += 40.0
     w = np.ones(24)
     w[:3] = 0.0
-    f_of = jax.jit(lambda a, b, w: fm.fundamental_matrix(a, b, w, refine=3))
+    f_of = jax.jit(lambda a, b, w: fr.fundamental_matrix_refined(a, b, w, refine=3))
     f_w = f_of(jnp.asarray(x1), jnp.asarray(bad), jnp.asarray(w))
     f_ref = f_of(jnp.asarray(x1[3:]), jnp.asarray(x2[3:]), jnp.ones(21))
     assert _sign_free(f_w[None], f_ref[None]).max() < 1e-8
@@ -255,8 +279,7 @@ def test_f_weights_drop_points():
 def test_sampson_refinement_against_opencv(f_fns):
     """Under 0.5 px noise: the eight-point agrees with OpenCV's FM_8POINT; the Sampson LM
     lowers the Sampson cost below the eight-point's, OpenCV's 8-point and LMEDS, for every pose,
-    and keeps rank 2 / unit norm; ``refine_fundamental_sampson`` on the eight-point's F gives the
-    same as ``refine=`` inside."""
+    and keeps rank 2 / unit norm."""
     rng = np.random.default_rng(12)
     x1, x2, f_true = _scene_pixels(rng, 12, 0.03, 0.5)
     # cv2 converts to float32 internally: give it float32-representable pixels.
@@ -265,7 +288,6 @@ def test_sampson_refinement_against_opencv(f_fns):
     a1, a2 = jnp.asarray(x1), jnp.asarray(x2)
     f8 = np.asarray(f_fns["qr"](a1, a2))
     f_lm = np.asarray(f_fns["qr_refined"](a1, a2))
-    f_lm2 = np.asarray(jax.jit(jax.vmap(fm.refine_fundamental_sampson))(jnp.asarray(f8), a1, a2))
     # cv2: points2ᵀ F points1 = 0 for findFundamentalMat(points1, points2): pass (current, target).
     cv8 = np.stack([cv2.findFundamentalMat(v, u, cv2.FM_8POINT)[0] for u, v in zip(x1, x2, strict=True)])
     cvl = np.stack([cv2.findFundamentalMat(v, u, cv2.FM_LMEDS, 0.99)[0][:3] for u, v in zip(x1, x2, strict=True)])
@@ -273,7 +295,6 @@ def test_sampson_refinement_against_opencv(f_fns):
     c8, c_lm, c_cv8, c_cvl = (_sampson_cost(jnp.asarray(f), a1, a2) for f in (f8, f_lm, cv8, cvl))
     assert np.all(c_lm <= c8 * (1 + 1e-9)) and np.mean(c_lm) < 0.99 * np.mean(c8), (c_lm, c8)
     assert np.all(c_lm <= c_cv8 * (1 + 1e-6)) and np.all(c_lm <= c_cvl * (1 + 1e-6))
-    assert _sign_free(f_lm, f_lm2).max() < 1e-8
     np.testing.assert_allclose(np.linalg.norm(f_lm, axis=(1, 2)), 1.0, atol=1e-12)
     assert np.abs(np.linalg.det(f_lm)).max() < 1e-12
     # Closer to the truth on average than the eight-point (first-order optimal under iid noise).
@@ -292,6 +313,5 @@ def test_f_gradients():
         return jnp.sum(c * f * jnp.sign(f[2, 2]))  # sign-fixed so the loss is smooth
 
     check_grads(loss, (a2,), order=1, modes=("rev",), eps=1e-6, atol=1e-5, rtol=1e-4)
-    # The gradient through the Sampson LM (refine > 0), which no estimator uses yet, is not
-    # compiled here (~20 s of the suite); it was finite in float32 at a 2 mm baseline when the
-    # refinement was written. Check it again here once an estimator uses refine.
+    # The gradient through the Sampson LM (experiments/f_research.py), which no estimator runs,
+    # is not compiled here; it was finite in float32 at a 2 mm baseline when it was written.
