@@ -11,12 +11,18 @@ are identical to a one-process sweep of the same trials.
 ``JVS_COORDINATOR`` (host:port of process 0), ``JVS_NUM_PROCESSES``, ``JVS_PROCESS_ID``; on a
 cluster whose scheduler JAX recognises (SLURM, Open MPI, …) ``jax.distributed.initialize()``
 finds them itself and these variables may be left unset.
+
+``jvs sweep`` runs this way when the variables are set: the same command on every process, one
+run folder on a file system they share; each process runs its block into
+``chunks/process_<p>``, waits for the others' (:func:`wait_for_blocks`) and merges, and process 0
+writes the report (``docs/architecture.md``, "Sweeps over several processes").
 """
 
 from __future__ import annotations
 
 import json
 import os
+import time
 
 import jax
 import numpy as np
@@ -73,6 +79,35 @@ def run_share(plant, scene, trials, cfg, out_dir: str, process_index: int, proce
     # written last: marks the block complete
     store.save_json(os.path.join(sub, "share.json"), dict(n=n, start=start, stop=stop, process_count=process_count))
     return metrics
+
+
+def requested_processes() -> int:
+    """The process count ``JVS_NUM_PROCESSES`` asks for (1 when unset), read before
+    :func:`initialize_from_env` connects to anything."""
+    try:
+        return int(os.environ.get("JVS_NUM_PROCESSES", "1")) if os.environ.get("JVS_COORDINATOR") else 1
+    except ValueError:
+        return 1  # initialize_from_env names the bad value
+
+
+def wait_for_blocks(out_dir: str, process_count: int, timeout_s: float = 7 * 24 * 3600.0, poll_s: float = 1.0) -> None:
+    """Wait until the blocks of all ``process_count`` processes under ``out_dir`` are complete.
+
+    Raises:
+      TimeoutError: after ``timeout_s`` seconds, naming the blocks still missing.
+    """
+    deadline = time.monotonic() + timeout_s
+    while True:
+        missing = [
+            p
+            for p in range(process_count)
+            if not os.path.exists(os.path.join(out_dir, f"process_{p:04d}", "share.json"))
+        ]
+        if not missing:
+            return
+        if time.monotonic() > deadline:
+            raise TimeoutError(f"blocks of processes {missing} not complete in {out_dir!r} after {timeout_s:g} s")
+        time.sleep(poll_s)
 
 
 def merge(out_dir: str) -> dict:

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+from jax import lax
 
 # --------------------------------------------------------------------------- guarded scalars and vectors
 
@@ -119,7 +120,7 @@ def spd_inverse(a: jax.Array) -> jax.Array:
 
     No pivoting is needed: for a positive-definite matrix every pivot is a Schur complement's
     diagonal, hence positive. Each of the n eliminations is a rank-1 update of the whole matrix,
-    so the result is plain elementwise arithmetic that XLA fuses (no LAPACK / cuSOLVER call).
+    so the result is plain elementwise arithmetic in a loop of n steps (no LAPACK / cuSOLVER call).
 
     Args:
       a: (n, n) symmetric positive definite.
@@ -127,15 +128,18 @@ def spd_inverse(a: jax.Array) -> jax.Array:
     Returns:
       (n, n) ``a⁻¹``.
     """
-    n = a.shape[0]
-    for k in range(n):
-        e = jnp.arange(n) == k
-        pivot = a[k, k]
-        row = jnp.where(e, 1.0, a[k]) / pivot  # the new row k: a[k, j] / p, and 1 / p at j = k
-        col = jnp.where(e, 0.0, a[:, k])  # the multipliers of the other rows
+    idx = jnp.arange(a.shape[0])
+
+    def eliminate(k, a):  # pivot on a[k, k]
+        e = idx == k
+        a_k = lax.dynamic_index_in_dim(a, k, axis=0, keepdims=False)  # row k
+        pivot = a_k[k]
+        row = jnp.where(e, 1.0, a_k) / pivot  # the new row k: a[k, j] / p, and 1 / p at j = k
+        col = jnp.where(e, 0.0, lax.dynamic_index_in_dim(a, k, axis=1, keepdims=False))  # the other rows' multipliers
         a = jnp.where(e[None, :], 0.0, a) - col[:, None] * row[None, :]
-        a = jnp.where(e[:, None], row[None, :], a)
-    return a
+        return jnp.where(e[:, None], row[None, :], a)
+
+    return lax.fori_loop(0, a.shape[0], eliminate, a)
 
 
 def smallest_eigvec_psd(g: jax.Array, squarings: int = 5, shift: float | None = None) -> jax.Array:
@@ -162,10 +166,12 @@ def smallest_eigvec_psd(g: jax.Array, squarings: int = 5, shift: float | None = 
     if shift is None:
         shift = 3e-7 if g.dtype == jnp.float32 else 1e-12
     b = spd_inverse(g + shift * jnp.trace(g) * jnp.eye(n, dtype=g.dtype))
-    b = 0.5 * (b + b.T)
-    for _ in range(squarings):
+
+    def squared(_, b):  # B ← (B / tr B)²
         b = b / jnp.trace(b)
-        b = mm(b, b)
+        return mm(b, b)
+
+    b = lax.fori_loop(0, squarings, squared, 0.5 * (b + b.T))
     col = b[:, jnp.argmax(jnp.sum(b * b, axis=0))]
     return normalize(mv(b, col))
 

@@ -6,7 +6,7 @@ squares D's condition number: with ``κ₈ = σ₁/σ₈`` the computed null vec
 ``ε κ₈²`` instead of the ``ε κ₈`` of a backward-stable SVD, which loses F entirely at small
 baselines and in float32. Here the null vector comes from D itself:
 
-1. a Householder QR of D, ``D = Q R`` (unrolled over the k columns; N static), which is
+1. a Householder QR of D, ``D = Q R`` (a loop over the k columns; N static), which is
    backward stable and leaves the k × k triangle R with D's singular values and right singular
    vectors;
 2. the smallest right singular vector of R by inverse iteration through R's own inverse:
@@ -18,7 +18,7 @@ baselines and in float32. Here the null vector comes from D itself:
    one-sided Jacobi SVD of R in ``experiments/f_research.py``; the Gram route is ``κ₈`` times
    worse).
 
-Everything is plain unrolled ``jnp`` arithmetic on a single example (no LAPACK / cuSOLVER call,
+Everything is plain ``jnp`` arithmetic on a single example (no LAPACK / cuSOLVER call,
 no ``jnp.linalg``): batch with ``jax.vmap``. Products are written as multiply-and-sum so that a
 GPU's TF32 default matmul precision cannot touch them. Divisions and square roots at singular
 points are guarded with the double-``where`` trick, so zero or rank-deficient input gives a unit
@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+from jax import lax
 
 from jvs.linalg import canonical_sign, mm, normalize, safe_div, safe_norm
 
@@ -69,17 +70,20 @@ def householder_r(d: jax.Array) -> jax.Array:
         d = jnp.concatenate([d, jnp.zeros((k - n, k), d.dtype)], axis=0)
         n = k
     rows = jnp.arange(n)
-    a = d
-    for j in range(min(k, n - 1)):
-        x = jnp.where(rows >= j, a[:, j], 0.0)
+
+    def reflect(j, a):  # column j's reflector applied to the whole matrix
+        col = lax.dynamic_index_in_dim(a, j, axis=1, keepdims=False)
+        x = jnp.where(rows >= j, col, 0.0)
         norm_x = safe_norm(x)
-        x_j = a[j, j]
+        x_j = col[j]
         sign = jnp.where(x_j >= 0, 1.0, -1.0).astype(d.dtype)
-        v = x.at[j].add(sign * norm_x)
+        v = x + jnp.where(rows == j, sign * norm_x, 0.0)
         v_sq = 2.0 * norm_x * (norm_x + jnp.abs(x_j))
         beta = safe_div(jnp.asarray(2.0, d.dtype), v_sq)
-        a = a - beta * v[:, None] * jnp.sum(v[:, None] * a, axis=0)[None, :]
-    return jnp.triu(a[:k])
+        return a - beta * v[:, None] * jnp.sum(v[:, None] * a, axis=0)[None, :]
+
+    # a loop, not k unrolled copies: the same arithmetic, half the compiled program of the F
+    return jnp.triu(lax.fori_loop(0, min(k, n - 1), reflect, d)[:k])
 
 
 # --------------------------------------------------------------------------- the null vector
@@ -132,6 +136,12 @@ def _triangular_inverse(r: jax.Array) -> jax.Array:
     return jnp.stack(rows)
 
 
+def _squared(_, b: jax.Array) -> jax.Array:
+    """One squaring of the inverse iteration, ``B ← (B / tr B)²`` (a ``fori_loop`` body)."""
+    b = safe_div(b, jnp.trace(b))
+    return mm(b, b)
+
+
 def _inverse_iteration_r(r: jax.Array, squarings: int) -> jax.Array:
     """Smallest right singular vector of R by inverse iteration through R's own inverse.
 
@@ -145,10 +155,7 @@ def _inverse_iteration_r(r: jax.Array, squarings: int) -> jax.Array:
     """
     x = _triangular_inverse(r)
     x = safe_div(x, safe_norm(x.reshape(-1)))
-    b = mm(x, x.T)
-    for _ in range(squarings):
-        b = safe_div(b, jnp.trace(b))
-        b = mm(b, b)
+    b = lax.fori_loop(0, squarings, _squared, mm(x, x.T))
     col = b[:, jnp.argmax(jnp.sum(b * b, axis=0))]
     v = normalize(jnp.sum(b * col[None, :], axis=1))
     v = normalize(jnp.sum(x * jnp.sum(x * v[:, None], axis=0)[None, :], axis=1))

@@ -184,6 +184,25 @@ def write(report: Report, out_dir: str) -> list[str]:
 OUTPUT_GLOBS = ("config.yaml", "summary.json", "report.md", "*.png", "*.npz", "*.csv")
 
 
+def identity_of(out_dir: str) -> dict | None:
+    """The run identity (``config.yaml``) a folder holds, or None (none, or unreadable)."""
+    path = os.path.join(out_dir, "config.yaml")
+    if not os.path.isfile(path):
+        return None
+    try:
+        with open(path) as f:
+            old = yaml.safe_load(f)
+    except (OSError, yaml.YAMLError):
+        return None
+    return old if isinstance(old, dict) else None
+
+
+def same_run(old: dict, mine: dict) -> bool:
+    """Two run identities name the same command and config (their ``output`` sections aside)."""
+    strip = lambda d: {k: v for k, v in d.items() if k != "output"}
+    return strip(old) == strip(mine)
+
+
 def prepare(cfg: cfgmod.Config, command: str, force: bool) -> str:
     """Check the run folder ``cfg.output.dir`` before any computation; returns it.
 
@@ -196,23 +215,14 @@ def prepare(cfg: cfgmod.Config, command: str, force: bool) -> str:
     if os.path.exists(out) and not os.path.isdir(out):
         raise cfgmod.ConfigError(f"output.dir: {out!r} is a file, not a folder")
     if os.path.isdir(out) and os.listdir(out):
-        old = None
-        path = os.path.join(out, "config.yaml")
-        if os.path.isfile(path):
-            try:
-                with open(path) as f:
-                    old = yaml.safe_load(f)
-            except (OSError, yaml.YAMLError):
-                old = None
-        if not isinstance(old, dict):
+        old = identity_of(out)
+        if old is None:
             if not force:
                 raise cfgmod.ConfigError(
                     f"output.dir: {out!r} is not empty and holds no jvs run; use another --out, or --force to write there"
                 )
         else:
-            mine = resolved(cfg, command)
-            strip = lambda d: {k: v for k, v in d.items() if k != "output"}
-            same = strip(old) == strip(mine)
+            same = same_run(old, resolved(cfg, command))
             if not same and not force:
                 what = f"`jvs {old.get('command', '?')}` run" + (
                     " of another config" if old.get("command") == command else ""

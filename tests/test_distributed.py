@@ -1,38 +1,26 @@
-"""Multi-process sweep: two jax.distributed CPU processes on localhost, merged = one process."""
+"""Multi-process sweep: ``jvs sweep`` on two jax.distributed CPU processes on localhost equals
+one process; blocks, merging and the environment checked on their own."""
 
 from __future__ import annotations
 
+import json
 import os
 import socket
 import subprocess
 import sys
-import textwrap
 
 import numpy as np
 import pytest
+import yaml
 
-from jvs import distributed
+from jvs import cli, distributed
 
-SCRIPT = textwrap.dedent(
-    """
-    import sys
-    from jvs import distributed, loop, sampling
-    from jvs.plants.kinematic import KinematicPlant
-    out = sys.argv[1]
-    pid, count = distributed.initialize_from_env()
-    scene = loop.default_scene()
-    trials, _ = sampling.sample(sampling.TrialDistribution(r_tilde_deg=(0, 60)), scene, 10, seed=3)
-    cfg = loop.Loop(estimator="oracle", horizon=loop.Horizon(max_steps=25))
-    if count == 1 and len(sys.argv) > 2:  # the reference: one process, whole batch
-        import numpy as np
-        from jvs import sweep
-        m = sweep.sweep(KinematicPlant(), scene, trials, cfg, chunk_size=4, block_size=4, progress=False)
-        np.savez(sys.argv[2], **m)
-    else:
-        distributed.run_share(KinematicPlant(), scene, trials, cfg, out, pid, count, chunk_size=4, block_size=4,
-                               progress=False)
-    """
-)
+#: a small sweep: 10 trials of at most 25 steps, the oracle estimator, chunks of 4
+SWEEP = {
+    "loop": {"estimator": "oracle", "horizon": {"max_steps": 25}},
+    "sweep": {"n_trials": 10, "chunk_size": 4, "block_size": 4, "distribution": {"r_tilde_deg": [0, 60]}},
+    "output": {"figures": False},
+}
 
 
 def _free_port() -> int:
@@ -49,30 +37,46 @@ def test_block_tiles_the_batch():
 
 
 @pytest.mark.slow
-def test_two_processes_merge_to_the_single_process_sweep(tmp_path):
-    script = tmp_path / "share.py"
-    script.write_text(SCRIPT)
+def test_jvs_sweep_on_two_processes_equals_one_process(tmp_path):
+    """The same ``jvs sweep`` command on two jax.distributed CPU processes: each runs its block,
+    process 0 writes the report, and the trials are bitwise those of one process."""
+    cfg = tmp_path / "sweep.yaml"
+    cfg.write_text(yaml.safe_dump(SWEEP))
     env = {k: v for k, v in os.environ.items() if not k.startswith("JVS_")}
     env["JAX_PLATFORMS"] = "cpu"
-    ref = tmp_path / "ref.npz"
-    subprocess.run([sys.executable, str(script), str(tmp_path / "unused"), str(ref)], env=env, check=True, timeout=600)
+    command = [sys.executable, "-m", "jvs.cli", "sweep", str(cfg), "--out"]
+    subprocess.run([*command, str(tmp_path / "one")], env=env, check=True, timeout=600)
 
-    out = tmp_path / "multi"
     port = _free_port()
     procs = [
         subprocess.Popen(
-            [sys.executable, str(script), str(out)],
+            [*command, str(tmp_path / "two")],
             env=dict(env, JVS_COORDINATOR=f"127.0.0.1:{port}", JVS_NUM_PROCESSES="2", JVS_PROCESS_ID=str(p)),
         )
         for p in range(2)
     ]
     for p in procs:
         assert p.wait(timeout=600) == 0
-    merged = distributed.merge(str(out))
-    expected = dict(np.load(ref))
-    assert set(merged) == set(expected)
-    for k in expected:
-        np.testing.assert_array_equal(merged[k], expected[k], err_msg=k)
+    blocks = sorted(os.listdir(tmp_path / "two" / "chunks"))
+    assert blocks == ["process_0000", "process_0001"]
+    one, two = np.load(tmp_path / "one" / "trials.npz"), np.load(tmp_path / "two" / "trials.npz")
+    assert set(one.files) == set(two.files)
+    for k in one.files:
+        np.testing.assert_array_equal(two[k], one[k], err_msg=k)
+    summary = lambda d: json.loads((tmp_path / d / "summary.json").read_text())
+    assert summary("two") == summary("one")
+
+
+def test_force_is_refused_with_several_processes(tmp_path, monkeypatch, capsys):
+    """Several processes share one folder: ``--force`` (which would clear it under the others)
+    is refused before anything connects or runs."""
+    cfg = tmp_path / "sweep.yaml"
+    cfg.write_text(yaml.safe_dump(SWEEP))
+    monkeypatch.setenv("JVS_COORDINATOR", "127.0.0.1:1")
+    monkeypatch.setenv("JVS_NUM_PROCESSES", "2")
+    monkeypatch.setenv("JVS_PROCESS_ID", "0")
+    assert cli.main(["sweep", str(cfg), "--out", str(tmp_path / "out"), "--force"]) == 2
+    assert "--force" in capsys.readouterr().err and not (tmp_path / "out").exists()
 
 
 def test_merge_refuses_an_incomplete_block(tmp_path):
@@ -89,3 +93,14 @@ def test_bad_environment(monkeypatch):
     monkeypatch.setenv("JVS_PROCESS_ID", "0")
     with pytest.raises(ValueError, match="JVS_NUM_PROCESSES"):
         distributed.initialize_from_env()
+
+
+def test_wait_for_blocks_names_the_missing_ones(tmp_path):
+    (tmp_path / "process_0001").mkdir()
+    (tmp_path / "process_0001" / "share.json").write_text("{}")
+    with pytest.raises(TimeoutError, match=r"\[0, 2\]"):
+        distributed.wait_for_blocks(str(tmp_path), 3, timeout_s=0.0, poll_s=0.0)
+    for p in (0, 2):
+        (tmp_path / f"process_{p:04d}").mkdir()
+        (tmp_path / f"process_{p:04d}" / "share.json").write_text("{}")
+    distributed.wait_for_blocks(str(tmp_path), 3, timeout_s=0.0, poll_s=0.0)  # all there: returns

@@ -175,28 +175,32 @@ class Progress:
         self.say(f"{self.label}chunk {i}: {self.done}/{self.total} trials (ETA {eta:.0f} s)")
 
 
-def run_sweep(setup: factory.Setup, trials, sw, out_dir: str, progress: Progress, bar: bool = False) -> dict:
+def run_sweep(
+    setup: factory.Setup, trials, sw, out_dir: str, progress: Progress, bar: bool = False, process=(0, 1)
+) -> dict:
     """:func:`jvs.sweep.sweep` of a config's trials, chunks in ``out_dir`` (a rerun resumes);
-    its errors as :class:`jvs.config.ConfigError`, one line naming the key. Returns the metrics."""
-    from jvs import sweep
+    its errors as :class:`jvs.config.ConfigError`, one line naming the key. Returns the metrics.
 
+    With ``process = (p, P)``, P > 1 (:func:`jvs.distributed.initialize_from_env`), this process
+    runs its block into ``out_dir/process_<p>``, waits for the other blocks and returns the
+    merged metrics of all the trials (the same on every process)."""
+    from jvs import distributed, sweep
+
+    index, count = process
+    kwargs = dict(chunk_size=sw.chunk_size, block_size=sw.block_size, progress=bar, on_chunk=progress)
     try:
-        return sweep.sweep(
-            setup.plant,
-            setup.scene,
-            trials,
-            setup.loop,
-            chunk_size=sw.chunk_size,
-            block_size=sw.block_size,
-            out_dir=out_dir,
-            progress=bar,
-            on_chunk=progress,
-            on_resume=progress.resumed,
-        )
+        if count == 1:
+            return sweep.sweep(
+                setup.plant, setup.scene, trials, setup.loop, out_dir=out_dir, on_resume=progress.resumed, **kwargs
+            )
+        distributed.run_share(setup.plant, setup.scene, trials, setup.loop, out_dir, index, count, **kwargs)
     except sweep.TooLarge as e:
         raise cfgmod.ConfigError(f"sweep.{e}") from None
     except ValueError as e:  # e.g. resuming into a folder that holds a different sweep
         raise cfgmod.ConfigError(f"output.dir: {e}") from None
+    progress.say(f"process {index} of {count}: block done; waiting for the other blocks")
+    distributed.wait_for_blocks(out_dir, count)
+    return distributed.merge(out_dir)
 
 
 def sweep_study(
@@ -205,6 +209,7 @@ def sweep_study(
     progress: Callable[[str], None] = lambda msg: None,
     setup: factory.Setup | None = None,
     bar: bool = False,
+    process: tuple[int, int] = (0, 1),
 ) -> report.Report:
     """The sweep of ``cfg``'s ``sweep`` section.
 
@@ -215,6 +220,10 @@ def sweep_study(
       progress: called with a line of progress (and warnings).
       setup: :func:`sweep_setup` of ``cfg`` (None: built here).
       bar: a progress bar on stderr as well.
+      process: ``(p, P)``: this process's index and the process count
+        (:func:`jvs.distributed.initialize_from_env`); with P > 1 every process runs its block of
+        the trials and returns the report of all of them, and only process 0 writes the folder's
+        identity (the caller writes the report on process 0 alone).
 
     Returns:
       The report of ``jvs sweep``: the headline (convergence rate, outcome counts, failures at
@@ -237,12 +246,14 @@ def sweep_study(
         )
     sw = cfg.sweep
     identity = report.resolved(cfg, "sweep")
-    report.write_identity(out_dir, identity)
+    if process[0] == 0:
+        report.write_identity(out_dir, identity)
     progress(
         f"{n} trials of ≤ {setup.loop.max_steps} steps in chunks of {min(sw.chunk_size, n)} "
         f"(compiling first; interrupt and rerun the same command to resume)…"
     )
-    metrics = run_sweep(setup, trials, sw, os.path.join(out_dir, "chunks"), Progress(progress, n), bar)
+    chunks = os.path.join(out_dir, "chunks")
+    metrics = run_sweep(setup, trials, sw, chunks, Progress(progress, n), bar, process)
     codes, steps = metrics["outcome"], metrics["steps"]
     table, split = outcome_rows(codes, steps)
     failed = (codes != outcomes.CONVERGED) & (codes != outcomes.TIMEOUT)  # a time-out is slow, not lost
