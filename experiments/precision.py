@@ -176,7 +176,7 @@ def cmd_calibration(args) -> None:
     lp, gains = handover.recipe(rollout=loop.EarlyExit()), handover.HandoverGains.default()
     dist = TABLE.with_(noise_px=args.sigma)
     trials, params = sampling.sample(dist, scene, args.trials, seed=args.seed, gains=gains)
-    hidden = ~np.asarray(jax.vmap(lambda c, s: paper.start_is_visible(scene, c, s))(trials.calibration, trials.start))
+    hidden = ~np.asarray(paper.starts_are_visible(scene, trials.calibration, trials.start))
     print(
         f"{args.trials} draws of docs/baselines.md's random table at σ = {args.sigma} px, seed {args.seed}; {machine()}\n"
     )

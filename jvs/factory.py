@@ -282,10 +282,7 @@ def hidden_starts(setup: Setup, trials) -> np.ndarray:
 
     batched = jax.numpy.ndim(trials.noise_px) == 1
     trials = trials if batched else jax.tree.map(lambda x: x[None], trials)
-    seen = jax.jit(jax.vmap(paper.start_is_visible, in_axes=(None, 0, 0)))(
-        setup.scene, trials.calibration, trials.start
-    )
-    return ~np.asarray(seen)
+    return ~np.asarray(paper.starts_are_visible(setup.scene, trials.calibration, trials.start))
 
 
 def check_reachable(setup: Setup, trials) -> None:

@@ -12,9 +12,33 @@ module imports nothing from jvs.
 
 from __future__ import annotations
 
+import os
+
 import jax
 import jax.numpy as jnp
 from jax import lax
+
+#: Whether the small loops of fixed length (the Householder QR's columns, Gauss–Jordan's pivots,
+#: the squarings of inverse iteration: :func:`fixed_loop`) are unrolled in the compiled program:
+#: True, False, or None (the default): loops on a CPU, unrolled on an accelerator. On the 2-core
+#: CPU the closed loop runs as fast either way and compiles in about 30 % less time as loops
+#: (``experiments/unroll_cost.py``, BENCHMARKS.md); the GPU rows of BENCHMARKS.md were measured
+#: unrolled. The arithmetic, and so every bit of the results, is the same
+#: (``tests/test_nullspace.py``). ``JVS_UNROLL=1`` or ``0`` in the environment before jvs is
+#: imported sets it.
+UNROLL: bool | None = {"1": True, "0": False}.get(os.environ.get("JVS_UNROLL", ""))
+
+
+def fixed_loop(n: int, body, init):
+    """``body(i, x)`` for ``i = 0 … n−1`` from ``x = init``: unrolled (``i`` a Python int) or a
+    ``lax.fori_loop`` (``i`` traced), as :data:`UNROLL` says; the body must read ``i`` the same
+    way in both (``lax.dynamic_index_in_dim``, comparisons)."""
+    if UNROLL if UNROLL is not None else jax.default_backend() != "cpu":
+        for i in range(n):
+            init = body(i, init)
+        return init
+    return lax.fori_loop(0, n, body, init)
+
 
 # --------------------------------------------------------------------------- guarded scalars and vectors
 
@@ -120,7 +144,7 @@ def spd_inverse(a: jax.Array) -> jax.Array:
 
     No pivoting is needed: for a positive-definite matrix every pivot is a Schur complement's
     diagonal, hence positive. Each of the n eliminations is a rank-1 update of the whole matrix,
-    so the result is plain elementwise arithmetic in a loop of n steps (no LAPACK / cuSOLVER call).
+    so the result is plain elementwise arithmetic, n steps of :func:`fixed_loop` (no LAPACK / cuSOLVER call).
 
     Args:
       a: (n, n) symmetric positive definite.
@@ -139,7 +163,7 @@ def spd_inverse(a: jax.Array) -> jax.Array:
         a = jnp.where(e[None, :], 0.0, a) - col[:, None] * row[None, :]
         return jnp.where(e[:, None], row[None, :], a)
 
-    return lax.fori_loop(0, a.shape[0], eliminate, a)
+    return fixed_loop(a.shape[0], eliminate, a)
 
 
 def smallest_eigvec_psd(g: jax.Array, squarings: int = 5, shift: float | None = None) -> jax.Array:
@@ -171,7 +195,7 @@ def smallest_eigvec_psd(g: jax.Array, squarings: int = 5, shift: float | None = 
         b = b / jnp.trace(b)
         return mm(b, b)
 
-    b = lax.fori_loop(0, squarings, squared, 0.5 * (b + b.T))
+    b = fixed_loop(squarings, squared, 0.5 * (b + b.T))
     col = b[:, jnp.argmax(jnp.sum(b * b, axis=0))]
     return normalize(mv(b, col))
 

@@ -6,9 +6,9 @@ squares D's condition number: with ``κ₈ = σ₁/σ₈`` the computed null vec
 ``ε κ₈²`` instead of the ``ε κ₈`` of a backward-stable SVD, which loses F entirely at small
 baselines and in float32. Here the null vector comes from D itself:
 
-1. a Householder QR of D, ``D = Q R`` (a loop over the k columns; N static), which is
-   backward stable and leaves the k × k triangle R with D's singular values and right singular
-   vectors;
+1. a Householder QR of D, ``D = Q R`` (a :func:`jvs.linalg.fixed_loop` over the k columns; N
+   static), which is backward stable and leaves the k × k triangle R with D's singular values
+   and right singular vectors;
 2. the smallest right singular vector of R by inverse iteration through R's own inverse:
    ``X = R⁻¹`` by back substitution (pivots below ``ε‖R‖`` replaced by ``±ε‖R‖``), ``B = X Xᵀ``,
    repeated squaring ``B ← B²/tr B²``. DᵀD is never formed; each column of X has its rounding
@@ -36,7 +36,7 @@ import jax
 import jax.numpy as jnp
 from jax import lax
 
-from jvs.linalg import canonical_sign, mm, normalize, safe_div, safe_norm
+from jvs.linalg import canonical_sign, fixed_loop, mm, normalize, safe_div, safe_norm
 
 # Squarings of the inverse-iteration route: 2^k inverse-iteration steps, so the error left by
 # the iteration is (σ_k/σ_{k−1})^(2^(k+1)). jvs.linalg.smallest_eigvec_psd uses k = 5 (64th
@@ -82,8 +82,7 @@ def householder_r(d: jax.Array) -> jax.Array:
         beta = safe_div(jnp.asarray(2.0, d.dtype), v_sq)
         return a - beta * v[:, None] * jnp.sum(v[:, None] * a, axis=0)[None, :]
 
-    # a loop, not k unrolled copies: the same arithmetic, half the compiled program of the F
-    return jnp.triu(lax.fori_loop(0, min(k, n - 1), reflect, d)[:k])
+    return jnp.triu(fixed_loop(min(k, n - 1), reflect, d)[:k])
 
 
 # --------------------------------------------------------------------------- the null vector
@@ -137,7 +136,7 @@ def _triangular_inverse(r: jax.Array) -> jax.Array:
 
 
 def _squared(_, b: jax.Array) -> jax.Array:
-    """One squaring of the inverse iteration, ``B ← (B / tr B)²`` (a ``fori_loop`` body)."""
+    """One squaring of the inverse iteration, ``B ← (B / tr B)²`` (a :func:`fixed_loop` body)."""
     b = safe_div(b, jnp.trace(b))
     return mm(b, b)
 
@@ -155,7 +154,7 @@ def _inverse_iteration_r(r: jax.Array, squarings: int) -> jax.Array:
     """
     x = _triangular_inverse(r)
     x = safe_div(x, safe_norm(x.reshape(-1)))
-    b = lax.fori_loop(0, squarings, _squared, mm(x, x.T))
+    b = fixed_loop(squarings, _squared, mm(x, x.T))
     col = b[:, jnp.argmax(jnp.sum(b * b, axis=0))]
     v = normalize(jnp.sum(b * col[None, :], axis=1))
     v = normalize(jnp.sum(x * jnp.sum(x * v[:, None], axis=0)[None, :], axis=1))

@@ -114,9 +114,7 @@ def trials_for(
     else:
         m = 2 * n + 16
         drawn = start_displacements(k_start, m, dtype=dtype)
-        seen = np.flatnonzero(
-            np.asarray(jax.vmap(lambda c, s: start_is_visible(visible_in, c, s))(calibration(m), drawn))
-        )
+        seen = np.flatnonzero(np.asarray(starts_are_visible(visible_in, calibration(m), drawn)))
         if seen.size < n:
             raise ValueError(f"only {seen.size} of {m} starts of set {ts.name!r} see the whole target; need n={n}")
         start = jax.tree.map(lambda x: x[seen[:n]], drawn)
@@ -137,6 +135,10 @@ def start_is_visible(scene: loop.Scene, calibration: cam.Calibration, start: lie
     camera_pose = tool.compose(cam.mount_pose(calibration))
     _, valid = cam.project(scene.camera, camera_pose.inverse().apply(scene.target.corners))
     return jnp.all(valid)
+
+
+#: :func:`start_is_visible` of a batch of calibrations and starts (one scene), compiled once.
+starts_are_visible = jax.jit(jax.vmap(start_is_visible, in_axes=(None, 0, 0)))
 
 
 def summarize(result: loop.Result, rot_tol_deg: float = 0.3, trans_tol_mm: float = 3.0) -> dict:

@@ -1,10 +1,11 @@
-"""Look-and-move near the goal (`jvs.dwell`, `LoopConfig.dwell_frames`) and averaged goal images
-(`LoopConfig.goal_frames`): the camera is at rest while a look's frames are summed, the move holds
+"""Look-and-move near the goal (`jvs.dwell.LookAndMove`) and averaged goal images
+(`jvs.loop.Sensing.goal_frames`): the camera is at rest while a look's frames are summed, the move holds
 the law's twist of the look's mean, only a mean may stop the trial, and the averaging is exact."""
 
 from __future__ import annotations
 
 import dataclasses
+import functools
 
 import jax
 import jax.numpy as jnp
@@ -104,11 +105,16 @@ def test_only_a_looks_mean_stops_the_trial(noisy_run):
 TRIALS = paper.trials_for(paper.SETS[2], 2, 7, control.Gains.default(jnp.float64), 0.3, dtype=jnp.float64)
 
 
+@functools.partial(jax.jit, static_argnames="frames")
+def _floor_of(scene, trial, ctx, frames: int):
+    return stopping.noise_floor(loop.noise_floor_inputs(scene, trial, CFG, ctx), frames, CFG.stop.floor_samples)
+
+
 def _floor(scene, prep, b: int, frames: int):
-    """(d₀, θ₀) of trial b for a mean of ``frames`` frames, as the stop rule measures them."""
+    """(d₀, θ₀) of trial b for a mean of ``frames`` frames, as the stop rule measures them
+    (computed here again, outside the loop's prepared thresholds)."""
     trial, ctx = jax.tree.map(lambda x: x[b], (TRIALS, prep.ctx))
-    inputs = loop.noise_floor_inputs(scene, trial, CFG, ctx)
-    return stopping.noise_floor(inputs, frames, CFG.stop.floor_samples)
+    return _floor_of(scene, trial, ctx, frames=frames)
 
 
 def test_a_looks_thresholds_are_those_of_a_mean(noisy_run, scene64):
@@ -161,23 +167,19 @@ def test_each_levels_thresholds_come_from_its_own_floor(noisy_run, scene64):
     assert np.all(np.asarray(look.theta[:, 0]) < np.asarray(prep.thresholds.theta))
 
 
-def test_starts_drawn_visible_see_the_target_and_the_others_end_at_step_0(scene64, plant):
+def test_starts_drawn_visible_see_the_target_and_the_others_end_at_step_0(scene64, plant, run_batch_jit):
     ts, gains = paper.SETS[0], control.Gains.default(jnp.float64)
     everything = paper.trials_for(ts, 600, 1000, gains, 0.0, dtype=jnp.float64)
-    seen = np.asarray(
-        jax.vmap(lambda c, s: paper.start_is_visible(scene64, c, s))(everything.calibration, everything.start)
-    )
+    seen = np.asarray(paper.starts_are_visible(scene64, everything.calibration, everything.start))
     assert 0 < (~seen).sum() < 30  # a few of the paper's displacements lose a corner
     # those end feature_lost before their first step; visible ones do not
     pick = np.concatenate([np.flatnonzero(~seen)[:2], np.flatnonzero(seen)[:2]])
     few = jax.tree.map(lambda x: x[pick], everything)
-    res = loop.run_batch(
-        plant, scene64, few, loop.Loop(estimator="oracle", horizon=loop.Horizon(max_steps=1))
-    )  # cheap to compile
+    res = run_batch_jit(plant, scene64, few, loop.Loop(estimator="oracle", horizon=loop.Horizon(max_steps=1)))
     assert np.asarray(res.outcome)[:2].tolist() == [Outcome.FEATURE_LOST] * 2 and np.all(np.asarray(res.steps)[:2] == 0)
     assert np.all(np.asarray(res.outcome)[2:] != Outcome.FEATURE_LOST)
     visible = paper.trials_for(ts, 600, 1000, gains, 0.0, dtype=jnp.float64, visible_in=scene64)
-    assert np.all(jax.vmap(lambda c, s: paper.start_is_visible(scene64, c, s))(visible.calibration, visible.start))
+    assert np.all(np.asarray(paper.starts_are_visible(scene64, visible.calibration, visible.start)))
 
 
 def test_goal_frames_average_the_goal_image(scene64):

@@ -160,17 +160,18 @@ def grad_fns(scene64, plant):
         )
         return loop.run_trial(plant, scene64, trial, GRAD_CFG).trans_err_mm
 
-    return jax.jit(final_err), jax.jit(jax.grad(final_err)), base.calibration.a_est
+    # one compiled function for the gradient and the differences' values
+    return jax.jit(jax.value_and_grad(final_err)), base.calibration.a_est
 
 
 @pytest.mark.parametrize("ij", [(0, 0), (0, 2), (1, 2)])
 def test_grad_matches_central_differences(grad_fns, ij):
-    f, g, a0 = grad_fns
-    grad = np.asarray(g(a0))
+    value_and_grad, a0 = grad_fns
+    grad = np.asarray(value_and_grad(a0)[1])
     assert np.all(np.isfinite(grad))
     h = 1e-3 * max(1.0, abs(float(a0[ij])))
     e = jnp.zeros((3, 3)).at[ij].set(h)
-    fd = (float(f(a0 + e)) - float(f(a0 - e))) / (2 * h)
+    fd = (float(value_and_grad(a0 + e)[0]) - float(value_and_grad(a0 - e)[0])) / (2 * h)
     assert abs(fd) > 1e-6  # the parameter matters
     assert grad[ij] == pytest.approx(fd, rel=1e-4, abs=1e-8)
 

@@ -315,3 +315,25 @@ def test_f_gradients():
     check_grads(loss, (a2,), order=1, modes=("rev",), eps=1e-6, atol=1e-5, rtol=1e-4)
     # The gradient through the Sampson LM (experiments/f_research.py), which no estimator runs,
     # is not compiled here; it was finite in float32 at a 2 mm baseline when it was written.
+
+
+def test_unrolled_and_rolled_loops_give_the_same_bits(monkeypatch):
+    """``jvs.linalg.UNROLL`` (loops on a CPU, unrolled on an accelerator) changes the compiled
+    program, not the arithmetic: the eight-point F and the H∞ DLT's eigenvector agree bitwise."""
+    rng = np.random.default_rng(14)
+    x1, x2, _ = _scene_pixels(rng, 6, 0.01, 0.3)
+    pts = (jnp.asarray(x1, jnp.float32), jnp.asarray(x2, jnp.float32))
+    grams = jnp.asarray([linalg.gram(rng.normal(size=(12, 9))) for _ in range(6)], jnp.float32)
+
+    def both():
+        f = jax.jit(jax.vmap(fm.fundamental_matrix))
+        loops = f.lower(*pts).as_text().count("stablehlo.while")
+        return loops, f(*pts), jax.jit(jax.vmap(linalg.smallest_eigvec_psd))(grams)
+
+    monkeypatch.setattr(linalg, "UNROLL", False)
+    loops_rolled, *rolled = both()
+    monkeypatch.setattr(linalg, "UNROLL", True)
+    loops_unrolled, *unrolled = both()
+    assert loops_rolled > loops_unrolled == 0  # two different programs
+    for a, b in zip(rolled, unrolled, strict=True):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
