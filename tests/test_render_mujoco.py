@@ -66,10 +66,17 @@ def test_mujoco_and_jvs_images_track_to_the_same_corners(compared):
     assert np.abs(r["jvs"] - r["truth"]).max() < 1e-3
 
 
-def test_mujoco_camera_convention_is_the_jvs_one(compared):
+def test_mujoco_camera_convention_is_the_jvs_one(scene, backend):
     """A wrong axis flip or pixel offset would move MuJoCo's dark pixels off jvs's: the two
-    images agree pixel by pixel except within a pixel or two of the edges."""
-    img_mj, img_jvs = compared["img_mujoco"][1], compared["img_jvs"][1]
+    images of a displaced pose agree pixel by pixel except within a pixel or two of the edges
+    (the images alone: the tracking of ``compare`` runs in the slow tier)."""
+    pose = image_mujoco.poses(scene, 1)[1]
+    opts = render.RenderOptions.create(1.0, dtype=scene.camera.a.dtype)
+    img_jvs = np.asarray(render.render_image(scene.camera, pose, scene.target, opts), np.float64)
+    img_mj = np.asarray(
+        image_mujoco.mujoco_image(scene.camera, pose, scene.target, backend, psf_sigma_px=1.0, supersample=4)[0],
+        np.float64,
+    )
     err = np.abs(img_mj - img_jvs)
     assert np.quantile(err, 0.99) < 0.05, np.quantile(err, 0.99)
     assert abs(img_mj.mean() - img_jvs.mean()) < 1e-3  # the same dark area

@@ -238,8 +238,6 @@ def test_resume_after_interruption_equals_uninterrupted(scene, batch, reference,
 
 _SHARDED = textwrap.dedent(
     """
-    import os
-    os.environ["XLA_FLAGS"] = "--xla_force_host_platform_device_count=4"
     import jax, jax.numpy as jnp, numpy as np
     assert len(jax.devices()) == 4, jax.devices()
     from jvs import loop, sampling, sweep as sw
@@ -260,7 +258,9 @@ _SHARDED = textwrap.dedent(
 
 
 def test_sharded_over_four_devices_equals_single_device():
-    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=4", JAX_PLATFORMS="cpu")
+    # four host devices, on top of the suite's own XLA flags (its cheaper backend optimisation)
+    flags = f"{os.environ.get('XLA_FLAGS', '')} --xla_force_host_platform_device_count=4".strip()
+    env = dict(os.environ, XLA_FLAGS=flags, JAX_PLATFORMS="cpu")
     res = subprocess.run([sys.executable, "-c", _SHARDED], env=env, capture_output=True, text=True, timeout=300)
     assert res.returncode == 0, res.stderr[-3000:]
     assert "SHARDED_OK" in res.stdout
