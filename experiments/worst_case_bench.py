@@ -142,6 +142,11 @@ def plot(data: dict, path: str) -> None:
     plt.close(fig)
 
 
+def _best(x: float) -> str:
+    """A best value, or that the method had none inside the budget (its compile took longer)."""
+    return "none in budget" if np.isnan(x) else f"{x:.1f}"
+
+
 def table(data: dict) -> str:
     budget = data["args"]["budget"]
     lines = [
@@ -151,13 +156,13 @@ def table(data: dict) -> str:
     for row in data["runs"]:
         g, r = row["gradient"], row["random"]
         lines.append(
-            f"| {row['seed']} | {g['final']:.1f} | {g['rollouts_in_budget']} | {g['first_s']:.1f} | "
-            f"{r['final']:.1f} | {r['rollouts_in_budget']} | {r['first_s']:.1f} |"
+            f"| {row['seed']} | {_best(g['final'])} | {g['rollouts_in_budget']} | {g['first_s']:.1f} | "
+            f"{_best(r['final'])} | {r['rollouts_in_budget']} | {r['first_s']:.1f} |"
         )
     gm = np.median([row["gradient"]["final"] for row in data["runs"]])
     rm = np.median([row["random"]["final"] for row in data["runs"]])
     wins = sum(row["gradient"]["final"] > row["random"]["final"] for row in data["runs"])
-    lines.append(f"| median | **{gm:.1f}** | | | **{rm:.1f}** | | |")
+    lines.append(f"| median | **{_best(gm)}** | | | **{_best(rm)}** | | |")
     lines.append(f"\nAt {budget:g} s each: the gradient search wins {wins} of {len(data['runs'])} seeds.")
     return "\n".join(lines)
 

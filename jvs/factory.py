@@ -289,14 +289,14 @@ def check_reachable(setup: Setup, trials) -> None:
     """For arm plants, refuse trials (one or a batch) whose start tool pose the arm cannot reach."""
     import jax
 
-    from jvs import loop
+    from jvs import lie, loop
     from jvs.plants.arm import ArmBase
     from jvs.plants.reach import check_reachable as check
 
     if not isinstance(setup.plant, ArmBase):
         return
     batched = jax.numpy.ndim(trials.noise_px) == 1
-    starts = jax.jit(jax.vmap(loop.start_tool_pose, in_axes=(None, 0)))(
+    starts = jax.jit(jax.vmap(lie.full_precision(loop.start_tool_pose), in_axes=(None, 0)))(
         setup.scene, trials if batched else jax.tree.map(lambda x: x[None], trials)
     )
     try:

@@ -15,7 +15,8 @@
 #   noise_map   experiments/noise_map.py run + plot (paper and modern recipes)   -> noise_map/maps.npz, noise_map.png
 #   worst_case  experiments/worst_case_bench.py on the MJX arm (gradient search
 #               against margin-filtered random search, --compile-once), up to 3
-#               seeds, the seconds per method and seed set from the time left    -> worst_case_bench_mjx.{json,png}
+#               seeds, 70–90 s per method and seed (the MJX gradient compiles for
+#               ~52 s on an H100), set from the time left; skipped if under 70 s -> worst_case_bench_mjx.{json,png}
 # Every stage's stdout and stderr is also in OUT_DIR/run_all.log; a stage that fails or runs out
 # of time is logged with its exit status and the next one runs.
 #
@@ -132,8 +133,9 @@ else
     WC=(--steps 50 --starts 64 --batch 4096)
     WC_SEEDS=3
     WC_PLANT=(--set plant.kind=mjx_arm)
-    WC_PER_MIN=30
-    WC_PER_MAX=40
+    # the MJX arm's gradient compiles for ~52 s on an H100: a budget below that leaves it no result
+    WC_PER_MIN=70
+    WC_PER_MAX=90
 fi
 
 export PY REPO

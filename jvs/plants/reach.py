@@ -27,6 +27,7 @@ class Reach(NamedTuple):
     residual: jax.Array
 
 
+@lie.full_precision  # as the loop traces the plant: a TF32 Newton step stalls at ~3e-4 on a GPU
 def reach(plant: ArmBase, tool_pose: lie.Pose) -> Reach:
     """The joints at which ``plant`` reaches a world ``tool_pose`` (single example, jittable)."""
     q, res = plant.solve_ik(tool_pose)
