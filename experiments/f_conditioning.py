@@ -43,7 +43,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from jvs import fundamental as fm
-from jvs import lie, loop
+from jvs import lie, linalg, loop
 from jvs import nullspace as ns
 
 BASELINES_MM = (0.5, 1.0, 2.0, 5.0, 10.0, 20.0, 50.0, 100.0)
@@ -153,9 +153,11 @@ def sampson_rms(f, x1, x2):
 
 def jax_methods(dtype):
     return {
-        "gram": jax.jit(jax.vmap(lambda a, b: fm.frobenius_unit(_eight_point_with(a, b, _gram_null)))),
+        "gram": jax.jit(jax.vmap(lambda a, b: linalg.frobenius_unit(_eight_point_with(a, b, _gram_null)))),
         "qr": jax.jit(jax.vmap(fm.fundamental_matrix)),
-        "qr_jacobi": jax.jit(jax.vmap(lambda a, b: fm.frobenius_unit(_eight_point_with(a, b, fr.null_vector_jacobi)))),
+        "qr_jacobi": jax.jit(
+            jax.vmap(lambda a, b: linalg.frobenius_unit(_eight_point_with(a, b, fr.null_vector_jacobi)))
+        ),
         "qr+sampson": jax.jit(jax.vmap(fr.fundamental_matrix_refined)),
     }
 
@@ -167,9 +169,7 @@ def _gram_null(d):
 
 def _eight_point_with(x_target, x_current, null_vector):
     """The eight-point pipeline of ``fundamental.fundamental_matrix`` with another null-vector function."""
-    w = jnp.ones(x_target.shape[0], x_target.dtype)
-    t1, t2 = fm._hartley(x_target, w), fm._hartley(x_current, w)
-    m1, m2 = fm.homogeneous(x_target) @ t1.T, fm.homogeneous(x_current) @ t2.T
+    _, t1, t2, m1, m2 = fm.normalised_pairs(x_target, x_current, None)
     design = (m1[:, :, None] * m2[:, None, :]).reshape(-1, 9)
     f_hat = null_vector(design).reshape(3, 3)
     v = null_vector(f_hat)
@@ -241,7 +241,7 @@ def timing(batch: int, repeats: int) -> None:
             (d,),
         ),
         "F, Gram eight-point (previous jvs)": (
-            jax.jit(jax.vmap(lambda u, v: fm.frobenius_unit(_eight_point_with(u, v, _gram_null)))),
+            jax.jit(jax.vmap(lambda u, v: linalg.frobenius_unit(_eight_point_with(u, v, _gram_null)))),
             (x1, x2),
         ),
         "F, fundamental.fundamental_matrix": (jax.jit(jax.vmap(fm.fundamental_matrix)), (x1, x2)),

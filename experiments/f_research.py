@@ -26,9 +26,8 @@ import jax.numpy as jnp
 from jax import lax
 
 from jvs.camera import homogeneous
-from jvs.fundamental import frobenius_unit as fm_unit
 from jvs.fundamental import fundamental_matrix, normalised_pairs
-from jvs.linalg import canonical_sign, mm, normalize, safe_div, safe_norm, safe_sqrt
+from jvs.linalg import canonical_sign, frobenius_unit, mm, normalize, safe_div, safe_norm, safe_sqrt
 from jvs.nullspace import householder_r
 
 # Sweeps of the one-sided Jacobi SVD. Cyclic Jacobi is slow until the columns are nearly
@@ -139,7 +138,7 @@ def _inverse_permutation(perm: tuple[int, ...]) -> list[int]:
 def null_vector_jacobi(d: jax.Array, sweeps: int = JACOBI_SWEEPS) -> jax.Array:
     """(k,) unit right singular vector of the smallest singular value of an (N, k) D by QR and a
     one-sided Jacobi SVD of R (sign as :func:`jvs.nullspace.smallest_right_singular_vector`)."""
-    d = safe_div(d, safe_norm(d.reshape(-1)))
+    d = frobenius_unit(d)
     return canonical_sign(jacobi_svd(householder_r(d), sweeps)[1][:, -1])
 
 
@@ -312,9 +311,9 @@ def refine_fundamental_sampson(
     """
     weights, t1, t2, m1, m2 = normalised_pairs(x_target, x_current, weights)
     # F = T1ᵀ F̂ T2  ⇒  F̂ = T1⁻ᵀ F T2⁻¹.
-    f_hat = fm_unit(mm(mm(hartley_inverse(t1).T, f), hartley_inverse(t2)))
+    f_hat = frobenius_unit(mm(mm(hartley_inverse(t1).T, f), hartley_inverse(t2)))
     f_hat = _sampson_lm(f_hat, m1, m2, weights, t1[0, 0], t2[0, 0], iterations)
-    return fm_unit(mm(mm(t1.T, f_hat), t2))
+    return frobenius_unit(mm(mm(t1.T, f_hat), t2))
 
 
 def fundamental_matrix_refined(

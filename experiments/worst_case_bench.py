@@ -147,6 +147,12 @@ def _best(x: float) -> str:
     return "none in budget" if np.isnan(x) else f"{x:.1f}"
 
 
+def _median_of_results(values: list[float]) -> float:
+    """The median over the seeds where the method had a result (nan where it had none)."""
+    kept = [v for v in values if not np.isnan(v)]
+    return float(np.median(kept)) if kept else float("nan")
+
+
 def table(data: dict) -> str:
     budget = data["args"]["budget"]
     lines = [
@@ -159,9 +165,9 @@ def table(data: dict) -> str:
             f"| {row['seed']} | {_best(g['final'])} | {g['rollouts_in_budget']} | {g['first_s']:.1f} | "
             f"{_best(r['final'])} | {r['rollouts_in_budget']} | {r['first_s']:.1f} |"
         )
-    gm = np.median([row["gradient"]["final"] for row in data["runs"]])
-    rm = np.median([row["random"]["final"] for row in data["runs"]])
-    wins = sum(row["gradient"]["final"] > row["random"]["final"] for row in data["runs"])
+    gm, rm = (_median_of_results([row[m]["final"] for row in data["runs"]]) for m in ("gradient", "random"))
+    best = lambda x: -np.inf if np.isnan(x) else x  # a method with a result beats one without
+    wins = sum(best(row["gradient"]["final"]) > best(row["random"]["final"]) for row in data["runs"])
     lines.append(f"| median | **{_best(gm)}** | | | **{_best(rm)}** | | |")
     lines.append(f"\nAt {budget:g} s each: the gradient search wins {wins} of {len(data['runs'])} seeds.")
     return "\n".join(lines)

@@ -8,9 +8,9 @@ checks that every block is complete and concatenates them in trial order, so the
 are identical to a one-process sweep of the same trials.
 
 ``jax.distributed`` is initialised from the environment (:func:`initialize_from_env`):
-``JVS_COORDINATOR`` (host:port of process 0), ``JVS_NUM_PROCESSES``, ``JVS_PROCESS_ID``; on a
-cluster whose scheduler JAX recognises (SLURM, Open MPI, …) ``jax.distributed.initialize()``
-finds them itself and these variables may be left unset.
+``JVS_COORDINATOR`` (host:port of process 0), ``JVS_NUM_PROCESSES``, ``JVS_PROCESS_ID``, all three
+set on every process (under a scheduler, from its own variables: SLURM's ``SLURM_PROCID`` is
+``JVS_PROCESS_ID``). Without ``JVS_COORDINATOR`` a process runs the whole sweep alone.
 
 ``jvs sweep`` runs this way when the variables are set: the same command on every process, one
 run folder on a file system they share; each process runs its block into
@@ -110,19 +110,27 @@ def wait_for_blocks(out_dir: str, process_count: int, timeout_s: float = 7 * 24 
         time.sleep(poll_s)
 
 
-def merge(out_dir: str) -> dict:
+def merge(out_dir: str, process_count: int | None = None) -> dict:
     """Join the blocks of every process, in trial order.
+
+    Args:
+      out_dir: the folder of the ``process_<p>`` blocks.
+      process_count: the blocks to join, ``process_0000`` … ``process_<P−1>``; None: every
+        ``process_*`` folder there.
 
     Raises:
       ValueError: a block is missing or incomplete, or the blocks do not tile the batch.
     """
-    subs = sorted(d for d in os.listdir(out_dir) if d.startswith("process_"))
+    if process_count is None:
+        subs = sorted(d for d in os.listdir(out_dir) if d.startswith("process_"))
+    else:
+        subs = [f"process_{p:04d}" for p in range(process_count)]
     if not subs:
         raise ValueError(f"no process_* folders in {out_dir!r}")
     shares, parts = [], []
     for d in subs:
         path = os.path.join(out_dir, d, "share.json")
-        if not os.path.exists(path):
+        if not os.path.exists(path):  # (a missing folder too)
             raise ValueError(f"{d}: block not complete (no share.json); rerun that process to resume it")
         with open(path) as f:
             shares.append(json.load(f))

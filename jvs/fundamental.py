@@ -20,7 +20,7 @@ import jax
 import jax.numpy as jnp
 
 from jvs.camera import homogeneous
-from jvs.linalg import mm, safe_div, safe_norm
+from jvs.linalg import frobenius_unit, mm, safe_norm
 from jvs.nullspace import smallest_right_singular_vector
 
 
@@ -50,11 +50,6 @@ def _rank2(f: jax.Array) -> jax.Array:
     singular vector of F (from :func:`smallest_right_singular_vector`, no SVD call)."""
     v = smallest_right_singular_vector(f)
     return f - jnp.sum(f * v[None, :], axis=1)[:, None] * v[None, :]
-
-
-def frobenius_unit(f: jax.Array) -> jax.Array:
-    """``f / ‖f‖_F`` (0 for f = 0)."""
-    return safe_div(f, safe_norm(f.reshape(-1)))
 
 
 def normalised_pairs(x_target, x_current, weights):

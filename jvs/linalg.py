@@ -63,6 +63,11 @@ def safe_norm(x: jax.Array, axis: int = -1, eps: float = 0.0) -> jax.Array:
     return jnp.where(nonzero, jnp.sqrt(safe_sq), 0.0)
 
 
+def frobenius_unit(m: jax.Array) -> jax.Array:
+    """``m / ‖m‖_F`` over all its entries (0 for m = 0)."""
+    return safe_div(m, safe_norm(m.reshape(-1)))
+
+
 def normalize(x: jax.Array, axis: int = -1) -> jax.Array:
     """``x / ‖x‖`` along ``axis`` with a finite value and gradient at ``x = 0`` (returns 0 there)."""
     n = safe_norm(x, axis=axis)
@@ -166,6 +171,13 @@ def spd_inverse(a: jax.Array) -> jax.Array:
     return fixed_loop(a.shape[0], eliminate, a)
 
 
+def squared_normalised(_, b: jax.Array) -> jax.Array:
+    """One squaring of inverse iteration by repeated squaring, ``B ← (B / tr B)²`` (0 for
+    tr B = 0); the ``(i, B)`` body of a :func:`fixed_loop`."""
+    b = safe_div(b, jnp.trace(b))
+    return mm(b, b)
+
+
 def smallest_eigvec_psd(g: jax.Array, squarings: int = 5, shift: float | None = None) -> jax.Array:
     """Eigenvector of the smallest eigenvalue of a small symmetric PSD matrix (e.g. a DLT Gram).
 
@@ -191,11 +203,7 @@ def smallest_eigvec_psd(g: jax.Array, squarings: int = 5, shift: float | None = 
         shift = 3e-7 if g.dtype == jnp.float32 else 1e-12
     b = spd_inverse(g + shift * jnp.trace(g) * jnp.eye(n, dtype=g.dtype))
 
-    def squared(_, b):  # B ← (B / tr B)²
-        b = b / jnp.trace(b)
-        return mm(b, b)
-
-    b = fixed_loop(squarings, squared, 0.5 * (b + b.T))
+    b = fixed_loop(squarings, squared_normalised, 0.5 * (b + b.T))
     col = b[:, jnp.argmax(jnp.sum(b * b, axis=0))]
     return normalize(mv(b, col))
 

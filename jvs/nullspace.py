@@ -36,7 +36,16 @@ import jax
 import jax.numpy as jnp
 from jax import lax
 
-from jvs.linalg import canonical_sign, fixed_loop, mm, normalize, safe_div, safe_norm
+from jvs.linalg import (
+    canonical_sign,
+    fixed_loop,
+    frobenius_unit,
+    mm,
+    normalize,
+    safe_div,
+    safe_norm,
+    squared_normalised,
+)
 
 # Squarings of the inverse-iteration route: 2^k inverse-iteration steps, so the error left by
 # the iteration is (σ_k/σ_{k−1})^(2^(k+1)). jvs.linalg.smallest_eigvec_psd uses k = 5 (64th
@@ -111,7 +120,7 @@ def smallest_right_singular_vector(d: jax.Array, squarings: int = INVERSE_SQUARI
       (k,) unit vector, sign fixed so that its largest-magnitude entry is positive. Zero or
       rank-deficient D gives a unit vector (for D = 0: the first basis vector).
     """
-    d = safe_div(d, safe_norm(d.reshape(-1)))
+    d = frobenius_unit(d)
     return canonical_sign(_inverse_iteration_r(householder_r(d), squarings))
 
 
@@ -135,12 +144,6 @@ def _triangular_inverse(r: jax.Array) -> jax.Array:
     return jnp.stack(rows)
 
 
-def _squared(_, b: jax.Array) -> jax.Array:
-    """One squaring of the inverse iteration, ``B ← (B / tr B)²`` (a :func:`fixed_loop` body)."""
-    b = safe_div(b, jnp.trace(b))
-    return mm(b, b)
-
-
 def _inverse_iteration_r(r: jax.Array, squarings: int) -> jax.Array:
     """Smallest right singular vector of R by inverse iteration through R's own inverse.
 
@@ -153,8 +156,8 @@ def _inverse_iteration_r(r: jax.Array, squarings: int) -> jax.Array:
     wanted direction), so κ is not squared.
     """
     x = _triangular_inverse(r)
-    x = safe_div(x, safe_norm(x.reshape(-1)))
-    b = fixed_loop(squarings, _squared, mm(x, x.T))
+    x = frobenius_unit(x)
+    b = fixed_loop(squarings, squared_normalised, mm(x, x.T))
     col = b[:, jnp.argmax(jnp.sum(b * b, axis=0))]
     v = normalize(jnp.sum(b * col[None, :], axis=1))
     v = normalize(jnp.sum(x * jnp.sum(x * v[:, None], axis=0)[None, :], axis=1))

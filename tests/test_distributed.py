@@ -104,3 +104,17 @@ def test_wait_for_blocks_names_the_missing_ones(tmp_path):
         (tmp_path / f"process_{p:04d}").mkdir()
         (tmp_path / f"process_{p:04d}" / "share.json").write_text("{}")
     distributed.wait_for_blocks(str(tmp_path), 3, timeout_s=0.0, poll_s=0.0)  # all there: returns
+
+
+def test_merge_joins_the_blocks_of_this_process_count_only(tmp_path):
+    """Two blocks of a 5-trial sweep merge in trial order; a leftover folder of an earlier run
+    with more processes is not read when the process count is given."""
+    for p, (start, stop) in enumerate([(0, 2), (2, 5)]):
+        sub = tmp_path / f"process_{p:04d}"
+        sub.mkdir()
+        np.savez(sub / "metrics.npz", steps=np.arange(start, stop))
+        (sub / "share.json").write_text(json.dumps(dict(n=5, start=start, stop=stop, process_count=2)))
+    (tmp_path / "process_0002").mkdir()  # a leftover, incomplete
+    with pytest.raises(ValueError, match="not complete"):
+        distributed.merge(str(tmp_path))
+    np.testing.assert_array_equal(distributed.merge(str(tmp_path), 2)["steps"], np.arange(5))

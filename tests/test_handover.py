@@ -115,8 +115,8 @@ def test_edge_rows_are_the_distances_to_the_goal_lines(scene64, goal64):
 
 
 def test_the_least_squares_prepared_once_are_the_per_step_ones(scene64, goal64):
-    """``Law.prepare``: the loop puts the near law's L̂⁺ into the trial's context once; the law
-    gives the same twist from it as from building L̂ itself (a context without it)."""
+    """``Law.prepare``: the loop puts the near law's L̂⁺ into the trial's context once; the twist
+    from it is ``−λ`` times NumPy's least-squares solution of ``L̂ ξ = e`` (rows (v, ω) → (ω, v))."""
     rel = lie.Pose(lie.so3_exp(jnp.asarray([0.01, -0.02, 0.005])), jnp.asarray([0.004, -0.003, 0.006]))
     current = _measure(scene64, rel, jax.random.PRNGKey(3), 0.3)
     ctx = _ctx(scene64, A_EST_PAPER_1, goal64)
@@ -125,10 +125,11 @@ def test_the_least_squares_prepared_once_are_the_per_step_ones(scene64, goal64):
         near = handover.prepare(gains, ctx)
         e, l_hat = handover.error_and_interaction(ctx, current, gains.z_goal, features)
         assert near.pinv.shape == (6, e.shape[0]) and (near.lines is None) == (features == "corners")
-        per_step = np.asarray(handover.near_control(gains, ctx, current, None))
+        xi = np.linalg.lstsq(np.asarray(l_hat), np.asarray(e), rcond=None)[0]  # (v, ω)
+        expected = -float(gains.k) * np.concatenate([xi[3:], xi[:3]])
         prepared = np.asarray(handover.near_control(gains, dataclasses.replace(ctx, law_data=near), current, None))
-        np.testing.assert_allclose(prepared, per_step, rtol=1e-10, atol=1e-14)
-        assert np.abs(per_step).max() > 1e-4  # a twist that matters
+        np.testing.assert_allclose(prepared, expected, rtol=1e-8, atol=1e-12)
+        assert np.abs(expected).max() > 1e-4  # a twist that matters
     trial = loop.make_trial(A_EST_PAPER_1, gains=handover.HandoverGains.default(jnp.float64), dtype=jnp.float64)
     assert isinstance(loop.prepare(scene64, trial, handover.recipe()).ctx.law_data, handover.NearLaw)
     assert loop.prepare(scene64, loop.make_trial(A_EST_PAPER_1, dtype=jnp.float64), loop.Loop()).ctx.law_data is None

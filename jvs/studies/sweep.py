@@ -194,13 +194,13 @@ def run_sweep(
                 setup.plant, setup.scene, trials, setup.loop, out_dir=out_dir, on_resume=progress.resumed, **kwargs
             )
         distributed.run_share(setup.plant, setup.scene, trials, setup.loop, out_dir, index, count, **kwargs)
+        progress.say(f"process {index} of {count}: block done; waiting for the other blocks")
+        distributed.wait_for_blocks(out_dir, count)
+        return distributed.merge(out_dir, count)
     except sweep.TooLarge as e:
         raise cfgmod.ConfigError(f"sweep.{e}") from None
-    except ValueError as e:  # e.g. resuming into a folder that holds a different sweep
+    except (ValueError, TimeoutError) as e:  # e.g. resuming into a folder that holds a different sweep
         raise cfgmod.ConfigError(f"output.dir: {e}") from None
-    progress.say(f"process {index} of {count}: block done; waiting for the other blocks")
-    distributed.wait_for_blocks(out_dir, count)
-    return distributed.merge(out_dir)
 
 
 def sweep_study(
