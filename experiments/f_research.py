@@ -1,7 +1,7 @@
 """Research paths of the eight-point F that jvs's estimators do not run: the one-sided Jacobi
 SVD route to the design matrix's null vector, and the Levenberg–Marquardt refinement of F on
 the Sampson error. Measured against LAPACK and OpenCV in docs/f_conditioning.md (made by
-``experiments/f_conditioning.py``); tested in ``tests/test_f_research.py`` (slow tier).
+``experiments/f_conditioning.py``); tested in ``tests/test_nullspace.py`` (slow tier).
 
 * :func:`null_vector_jacobi`: Householder QR of D (:func:`jvs.nullspace.householder_r`), then a
   one-sided (Hestenes) Jacobi SVD of R: plane rotations ``R ← R G``, ``V ← V G`` that

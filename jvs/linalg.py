@@ -21,7 +21,8 @@ from jax import lax
 #: Whether the small loops of fixed length (the Householder QR's columns, Gauss–Jordan's pivots,
 #: the squarings of inverse iteration: :func:`fixed_loop`) are unrolled in the compiled program:
 #: True, False, or None (the default): loops on a CPU, unrolled on an accelerator. On the 2-core
-#: CPU the closed loop runs as fast either way and compiles in about 30 % less time as loops
+#: CPU the closed loop runs as fast either way and compiles in a fifth less time as loops (the F
+#: alone in half)
 #: (``experiments/unroll_cost.py``, BENCHMARKS.md); the GPU rows of BENCHMARKS.md were measured
 #: unrolled. The arithmetic, and so every bit of the results, is the same
 #: (``tests/test_nullspace.py``). ``JVS_UNROLL=1`` or ``0`` in the environment before jvs is
