@@ -16,7 +16,8 @@
 #   worst_case  experiments/worst_case_bench.py on the MJX arm (gradient search
 #               against margin-filtered random search, --compile-once), up to 3
 #               seeds, 70–90 s per method and seed (the MJX gradient compiles for
-#               ~52 s on an H100), set from the time left; skipped if under 70 s -> worst_case_bench_mjx.{json,png}
+#               ~52 s on an H100), set from the time left; skipped when that leaves
+#               under 70 s per method                                             -> worst_case_bench_mjx.{json,png}
 # Every stage's stdout and stderr is also in OUT_DIR/run_all.log; a stage that fails or runs out
 # of time is logged with its exit status and the next one runs.
 #
