@@ -22,11 +22,12 @@ from jax import lax
 #: the squarings of inverse iteration: :func:`fixed_loop`) are unrolled in the compiled program:
 #: True, False, or None (the default): loops on a CPU, unrolled on an accelerator. On the 2-core
 #: CPU the closed loop runs as fast either way and compiles in a fifth less time as loops (the F
-#: alone in half)
-#: (``experiments/unroll_cost.py``, BENCHMARKS.md); the GPU rows of BENCHMARKS.md were measured
-#: unrolled. The arithmetic, and so every bit of the results, is the same
-#: (``tests/test_nullspace.py``). ``JVS_UNROLL=1`` or ``0`` in the environment before jvs is
-#: imported sets it.
+#: alone in half; ``experiments/unroll_cost.py``, BENCHMARKS.md); the GPU rows of BENCHMARKS.md
+#: were measured unrolled. The arithmetic is the same: the eight-point F and the DLT eigenvector
+#: agree bitwise, and so do the float64 pinned outcomes (``tests/test_nullspace.py``,
+#: ``tests/test_pinned.py``); inside a whole float32 closed loop XLA fuses the two forms with
+#: their neighbours differently, so final errors can differ at the float32 rounding the loop
+#: amplifies. ``JVS_UNROLL=1`` or ``0`` in the environment before jvs is imported sets it.
 UNROLL: bool | None = {"1": True, "0": False}.get(os.environ.get("JVS_UNROLL", ""))
 
 
