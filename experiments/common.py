@@ -15,6 +15,10 @@ from collections.abc import Iterable, Sequence
 
 import jax
 
+from jvs import xla
+
+xla.use_xla_cpu_kernels()  # before any script's first JAX computation (jvs/xla.py)
+
 
 def parser(doc: str | None, seed: int | None = None) -> argparse.ArgumentParser:
     """An argument parser whose ``--help`` shows the script's docstring (``doc``) as it is written,

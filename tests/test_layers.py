@@ -13,7 +13,7 @@ ROOT = os.path.join(os.path.dirname(__file__), "..", "jvs")
 
 #: top to bottom; a module may import from its own layer and those before it
 LAYERS = [
-    ("core", {"outcomes", "lie", "linalg", "optim"}),
+    ("core", {"outcomes", "lie", "linalg", "optim", "xla"}),
     ("sensing", {"camera", "targets", "render", "tracking", "calibfiles"}),
     ("vision", {"homography", "nullspace", "fundamental", "epipolar"}),
     ("estimate over time", {"stopping", "filtering", "dwell", "stability"}),

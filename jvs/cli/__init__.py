@@ -27,6 +27,7 @@ import sys
 from collections.abc import Callable
 
 from jvs import config as cfgmod
+from jvs import xla
 from jvs.cli import certify, common, compare, design, plot, reproduce, run, sensitivity, sweep, worst_case
 from jvs.cli import config as config_cmd
 
@@ -56,7 +57,11 @@ COMMANDS = {name: Command(name, m.HELP, m.add_arguments, m.run) for name, m in _
 
 
 def main(argv=None) -> int:
-    """Parse ``argv`` (None: ``sys.argv``), run the subcommand; returns the exit status."""
+    """Parse ``argv`` (None: ``sys.argv``), run the subcommand; returns the exit status.
+
+    The process's first JAX computation comes after :func:`jvs.xla.use_xla_cpu_kernels` (XLA's
+    own CPU code for the loop's small dots and reductions; a no-op if JAX already started)."""
+    xla.use_xla_cpu_kernels()
     import matplotlib
 
     matplotlib.use("Agg")  # the command draws to files; a library importer keeps its own backend

@@ -1,0 +1,40 @@
+"""`jvs.xla.use_xla_cpu_kernels`: the flag goes into XLA_FLAGS unless the caller decided, and in
+this process (tests/conftest.py calls it) the CPU programs carry no YNNPACK fusion."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import pytest
+from jaxlib import version
+
+from jvs import xla
+
+
+def test_the_flag_is_added_once_and_a_callers_choice_wins():
+    env = {"XLA_FLAGS": "--xla_backend_optimization_level=0"}
+    assert xla.use_xla_cpu_kernels(env)
+    assert env["XLA_FLAGS"] == "--xla_backend_optimization_level=0 " + xla.FLAG
+    assert not xla.use_xla_cpu_kernels(env)  # already there: unchanged
+    assert env["XLA_FLAGS"].count(xla.FLAG) == 1
+    mine = {"XLA_FLAGS": "--xla_cpu_experimental_ynn_fusion_type=dot"}
+    assert not xla.use_xla_cpu_kernels(mine) and mine["XLA_FLAGS"].endswith("=dot")
+    off = {"JVS_XLA_CPU_KERNELS": "0"}
+    assert not xla.use_xla_cpu_kernels(off) and "XLA_FLAGS" not in off
+    empty: dict[str, str] = {}
+    assert xla.use_xla_cpu_kernels(empty) and empty["XLA_FLAGS"] == xla.FLAG
+
+
+def test_an_unknown_jaxlib_gets_no_flag(monkeypatch):
+    """XLA aborts the process on a flag it does not know: only versions known to have it get it."""
+    monkeypatch.setattr(version, "__version__", "9.1.0")
+    env: dict[str, str] = {}
+    assert not xla.use_xla_cpu_kernels(env) and env == {}
+
+
+@pytest.mark.skipif(jax.default_backend() != "cpu", reason="a CPU backend setting")
+def test_the_suites_cpu_programs_have_no_ynnpack_fusion():
+    """The batched 9 × 9 products of the squarings were YNNPACK fusions by default."""
+    f = jax.jit(jax.vmap(lambda a, b: (a[:, :, None] * b[None, :, :]).sum(1)))
+    x = jnp.ones((64, 9, 9), jnp.float32)
+    assert "ynn_fusion" not in f.lower(x, x).compile().as_text()
