@@ -1,0 +1,86 @@
+"""XLA's CPU kernels against YNNPACK's for the closed loop (jvs/xla.py): the same compiled loop
+twice in one process, alternating, on a CPU.
+
+    python experiments/xla_cpu_kernels.py [--recipe default] [--batch 1024] [--steps 50] [--samples 8] [--rounds 7]
+
+The loop is that of ``experiments/bench.py`` (``--recipe default``: the default loop, the paper's
+set 1 at 0.1 px, kinematic plant, float32, the stop rule off) or a named recipe of
+:mod:`jvs.recipes` at σ = 0.5 px with the stop rule off. The process starts with XLA's default
+(YNNPACK fusions on); the second program is compiled with the compile option that turns them
+off, which is what :func:`jvs.xla.use_xla_cpu_kernels` puts into ``XLA_FLAGS``. Printed:
+compile times, trial-steps/s (medians over the rounds), the median per-round time ratio, and
+how far the two programs' final errors are apart.
+"""
+
+from __future__ import annotations
+
+import os
+
+os.environ["JVS_XLA_CPU_KERNELS"] = "0"  # this process keeps XLA's default; one program opts out
+
+import statistics  # noqa: E402
+import time  # noqa: E402
+
+import bench  # noqa: E402
+import jax  # noqa: E402
+import jax.numpy as jnp  # noqa: E402
+import numpy as np  # noqa: E402
+from common import machine, parser  # noqa: E402
+
+from jvs import config as cfgmod  # noqa: E402
+from jvs import factory, loop, paper, xla  # noqa: E402
+
+
+def inputs(recipe: str, batch: int, samples: int, steps: int):
+    """(plant, scene, trials, loop) of bench.py's workload or of a recipe at σ = 0.5 px."""
+    if recipe == "default":
+        return bench.make_inputs("kinematic", batch, jnp.float32, samples, steps)
+    loop_section = dict(
+        preset=recipe, stop=dict(kind="never"), horizon=dict(max_steps=steps), rollout=dict(kind="scan")
+    )
+    setup = factory.build(cfgmod.from_dict(dict(loop=loop_section)), jnp.float32)
+    trials = paper.trials_for(paper.SETS[0], batch, 0, setup.gains, 0.5, dtype=jnp.float32)
+    return setup.plant, setup.scene, trials, setup.loop
+
+
+def main(argv=None) -> None:
+    p = parser(__doc__)
+    p.add_argument("--recipe", default="default", help="default, or a recipe of jvs.recipes (e.g. handover)")
+    p.add_argument("--batch", type=int, default=1024)
+    p.add_argument("--steps", type=int, default=50)
+    p.add_argument("--samples", type=int, default=8, help="samples per edge (--recipe default)")
+    p.add_argument("--rounds", type=int, default=7)
+    args = p.parse_args(argv)
+    print(machine(), f"| {args.recipe}, batch {args.batch}, {args.steps} steps")
+    plant, scene, trials, lp = inputs(args.recipe, args.batch, args.samples, args.steps)
+    lowered = jax.jit(lambda tr: loop.run_batch(plant, scene, tr, lp).trans_err_mm).lower(trials)
+    off = {xla.FLAG.lstrip("-").rstrip("="): ""}
+    exes, compile_s = {}, {}
+    for name, options in (("YNNPACK", None), ("XLA", off)):
+        t0 = time.perf_counter()
+        exes[name] = lowered.compile(compiler_options=options) if options else lowered.compile()
+        compile_s[name] = time.perf_counter() - t0
+    outs = {k: np.asarray(jax.block_until_ready(e(trials))) for k, e in exes.items()}  # warm
+    times = {k: [] for k in exes}
+    for _ in range(args.rounds):
+        for k, e in exes.items():
+            t0 = time.perf_counter()
+            jax.block_until_ready(e(trials))
+            times[k].append(time.perf_counter() - t0)
+    n = args.batch * args.steps
+    for k in exes:
+        print(f"{k}: compile {compile_s[k]:.1f} s, {n / statistics.median(times[k]):.3g} trial-steps/s")
+    ratios = [a / b for a, b in zip(times["YNNPACK"], times["XLA"], strict=True)]
+    print(
+        f"YNNPACK / XLA time per call: median {statistics.median(ratios):.2f} "
+        f"(rounds {min(ratios):.2f}–{max(ratios):.2f})"
+    )
+    a, b = outs["YNNPACK"], outs["XLA"]
+    print(
+        f"final translation errors: bitwise equal {np.array_equal(a, b)}, median |Δ| "
+        f"{float(np.median(np.abs(a - b))):.2g} mm of median {float(np.median(a)):.3g} mm"
+    )
+
+
+if __name__ == "__main__":
+    main()
