@@ -29,7 +29,9 @@ import jax.numpy as jnp
 import numpy as np
 
 from jvs import config as cfgmod
-from jvs import factory, loop, paper
+from jvs import factory, loop, paper, xla
+
+xla.use_xla_cpu_kernels()  # before the first JAX computation (jvs/xla.py)
 
 
 def _device_name() -> str:

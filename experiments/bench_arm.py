@@ -26,9 +26,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jvs import lie, loop, stopping
+from jvs import lie, loop, stopping, xla
 from jvs.plants import arm, mjx_arm
 from jvs.plants import dh as dhk
+
+xla.use_xla_cpu_kernels()  # before the first JAX computation (jvs/xla.py)
 
 BACKENDS = ("kinematic", "mjx", "mujoco-c", "loop-kinematic", "loop-mjx")
 

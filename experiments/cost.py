@@ -18,7 +18,9 @@ import jax
 import jax.numpy as jnp
 
 from jvs import config as cfgmod
-from jvs import factory, loop, paper
+from jvs import factory, loop, paper, xla
+
+xla.use_xla_cpu_kernels()  # before the first JAX computation (jvs/xla.py)
 
 PEAK_FLOPS = {"f32": 67e12, "f64": 34e12}
 PEAK_BYTES = 3.35e12

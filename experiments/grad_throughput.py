@@ -39,8 +39,10 @@ import jax.numpy as jnp
 import numpy as np
 
 from jvs import config as cfgmod
-from jvs import factory, paper, worst_case
+from jvs import factory, paper, worst_case, xla
 from jvs.plants.kinematic import KinematicPlant
+
+xla.use_xla_cpu_kernels()  # before the first JAX computation (jvs/xla.py)
 
 
 def setup(steps: int, estimator: str = "vanishing"):

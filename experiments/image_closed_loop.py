@@ -46,7 +46,9 @@ import numpy as np
 
 from jvs import camera as cam
 from jvs import config as cfgmod
-from jvs import epipolar, factory, lie, loop, outcomes, paper, recipes, render, tracking, worst_case
+from jvs import epipolar, factory, lie, loop, outcomes, paper, recipes, render, tracking, worst_case, xla
+
+xla.use_xla_cpu_kernels()  # before the first JAX computation (jvs/xla.py)
 
 PSF = 1.0
 #: Tracker σ (px) per 1 % of photometric noise at PSF 1 px, 8 bits (docs/images.md, errors table,

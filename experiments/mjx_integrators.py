@@ -38,9 +38,11 @@ import jax.numpy as jnp
 import numpy as np
 
 from jvs import config as cfgmod
-from jvs import factory, lie, loop, paper
+from jvs import factory, lie, loop, paper, xla
 from jvs.plants import arm
 from jvs.plants import dh as dhk
+
+xla.use_xla_cpu_kernels()  # before the first JAX computation (jvs/xla.py)
 
 CONTROL_DT = 0.04
 

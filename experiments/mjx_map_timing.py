@@ -12,7 +12,9 @@ import jax
 import numpy as np
 
 from jvs import config as cfgmod
-from jvs import factory, loop, outcomes, sampling
+from jvs import factory, loop, outcomes, sampling, xla
+
+xla.use_xla_cpu_kernels()  # before the first JAX computation (jvs/xla.py)
 
 
 def main(argv=None):

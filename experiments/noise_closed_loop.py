@@ -37,8 +37,10 @@ import jax
 import numpy as np
 
 from jvs import config as cfgmod
-from jvs import control, loop, paper, sweep
+from jvs import control, loop, paper, sweep, xla
 from jvs.plants.kinematic import KinematicPlant
+
+xla.use_xla_cpu_kernels()  # before the first JAX computation (jvs/xla.py)
 
 #: every variant is a config ``loop:`` section (jvs.config builds it; presets from jvs.recipes)
 BASE = dict(horizon=dict(max_steps=600), sensing=dict(samples_per_edge=8), rollout=dict(kind="early_exit"))

@@ -25,8 +25,10 @@ import time
 import jax
 import numpy as np
 
-from jvs import loop, recipes, sampling, sweep
+from jvs import loop, recipes, sampling, sweep, xla
 from jvs.plants.kinematic import KinematicPlant
+
+xla.use_xla_cpu_kernels()  # before the first JAX computation (jvs/xla.py)
 
 ROOT = os.path.join(os.path.dirname(__file__), "..")
 METHODS = {

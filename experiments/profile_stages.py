@@ -15,7 +15,9 @@ import soa
 
 from jvs import camera as cam
 from jvs import epipolar as ep
-from jvs import handover, lie, loop
+from jvs import handover, lie, loop, xla
+
+xla.use_xla_cpu_kernels()  # before the first JAX computation (jvs/xla.py)
 
 
 def main(argv=None):

@@ -24,6 +24,10 @@ import json
 import os
 import time
 
+from jvs import xla
+
+xla.use_xla_cpu_kernels()  # before the first JAX computation (jvs/xla.py)
+
 # Work around an XLA CPU hang: jit(run_batch) with the vanishing estimator blocks forever (every
 # thread in a futex wait) for some batch sizes (1000, 1024, 1352; not 486, 512, 1025) unless
 # Eigen's multi-threading is off. Must be set before jax is imported. See docs/robustness.md.

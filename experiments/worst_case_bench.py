@@ -39,7 +39,9 @@ import jax.numpy as jnp
 import numpy as np
 
 from jvs import config as cfgmod
-from jvs import factory, worst_case
+from jvs import factory, worst_case, xla
+
+xla.use_xla_cpu_kernels()  # before the first JAX computation (jvs/xla.py)
 
 ROOT = os.path.join(os.path.dirname(__file__), "..")
 
