@@ -7,8 +7,8 @@ generated code: the kinematic loop at batch 1024 runs 1.8–2.2× faster without
 BENCHMARKS.md, "XLA's CPU kernels"). :func:`use_xla_cpu_kernels` turns the YNNPACK fusions off
 through ``XLA_FLAGS``, which XLA reads once, when JAX starts its CPU backend; it must run before
 the first JAX computation of the process. Importing jvs does not call it: a library changes no
-process-wide setting; the command-line entry point, ``experiments/common.py`` and
-``tests/conftest.py`` do. Results can differ from those with YNNPACK in the last bits (other
+process-wide setting; the command-line entry point, ``experiments/common.py`` and the timing
+scripts of ``experiments/``, and ``tests/conftest.py`` do. Results can differ from those with YNNPACK in the last bits (other
 summation orders), which a closed loop amplifies; the float64 pinned outcomes of
 ``tests/test_pinned.py`` are the same either way.
 
