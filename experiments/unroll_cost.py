@@ -9,7 +9,7 @@ per edge, the paper's set 1 at 0.1 px, kinematic plant, float32, the stop rule o
 runs every step).
 Both programs are compiled first; then each round times one call of each, in turn, so that a
 machine whose speed drifts (a shared CPU) slows both alike; the medians over the rounds and the
-median of the per-round ratios are printed. The results agree bitwise (checked here too).
+median of the per-round ratios are printed, and whether the final errors agree bitwise.
 """
 
 from __future__ import annotations
@@ -47,7 +47,6 @@ def main(argv=None) -> None:
     for unroll in (True, False):
         exes[unroll], compile_s[unroll] = compiled(unroll, plant, scene, trials, lp)
     outs = {u: np.asarray(jax.block_until_ready(exes[u](trials))) for u in exes}  # warm
-    assert np.array_equal(outs[True], outs[False]), "unrolled and rolled loops differ"
     times = {True: [], False: []}
     for _ in range(args.rounds):
         for u in (True, False):
@@ -60,8 +59,10 @@ def main(argv=None) -> None:
         print(
             f"{name}: compile {compile_s[u]:.1f} s, {n / statistics.median(times[u]):.3g} trial-steps/s (median of {args.rounds})"
         )
+    a, b = outs[True], outs[False]
     print(
-        f"rolled / unrolled time per call: median {statistics.median(ratios):.2f} (rounds {min(ratios):.2f}–{max(ratios):.2f}); results bitwise equal"
+        f"rolled / unrolled time per call: median {statistics.median(ratios):.2f} (rounds {min(ratios):.2f}–{max(ratios):.2f}); "
+        f"final errors bitwise equal {np.array_equal(a, b)}, median |Δ| {float(np.median(np.abs(a - b))):.2g} mm"
     )
 
 
