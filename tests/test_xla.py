@@ -3,6 +3,8 @@ this process (tests/conftest.py calls it) the CPU programs carry no YNNPACK fusi
 
 from __future__ import annotations
 
+import os
+
 import jax
 import jax.numpy as jnp
 import pytest
@@ -33,8 +35,10 @@ def test_an_unknown_jaxlib_gets_no_flag(monkeypatch):
 
 
 @pytest.mark.skipif(jax.default_backend() != "cpu", reason="a CPU backend setting")
+@pytest.mark.skipif(xla.FLAG not in os.environ.get("XLA_FLAGS", ""), reason="not applied (another jaxlib)")
 def test_the_suites_cpu_programs_have_no_ynnpack_fusion():
-    """The batched 9 × 9 products of the squarings were YNNPACK fusions by default."""
+    """The batched 9 × 9 products of the squarings were YNNPACK fusions by default; with the
+    flag that tests/conftest.py sets they are XLA's own code."""
     f = jax.jit(jax.vmap(lambda a, b: (a[:, :, None] * b[None, :, :]).sum(1)))
     x = jnp.ones((64, 9, 9), jnp.float32)
     assert "ynn_fusion" not in f.lower(x, x).compile().as_text()
