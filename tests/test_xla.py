@@ -4,6 +4,8 @@ this process (tests/conftest.py calls it) the CPU programs carry no YNNPACK fusi
 from __future__ import annotations
 
 import os
+import subprocess
+import sys
 
 import jax
 import jax.numpy as jnp
@@ -42,3 +44,26 @@ def test_the_suites_cpu_programs_have_no_ynnpack_fusion():
     f = jax.jit(jax.vmap(lambda a, b: (a[:, :, None] * b[None, :, :]).sum(1)))
     x = jnp.ones((64, 9, 9), jnp.float32)
     assert "ynn_fusion" not in f.lower(x, x).compile().as_text()
+
+
+def test_the_jvs_command_applies_it(monkeypatch, capsys):
+    """``jvs`` (cli.main) puts the flag into XLA_FLAGS before its first JAX computation."""
+    from jvs import cli
+
+    monkeypatch.delenv("XLA_FLAGS", raising=False)  # restored after the test
+    monkeypatch.delenv("JVS_XLA_CPU_KERNELS", raising=False)
+    assert cli.main(["config", "--for", "run"]) == 0
+    assert xla.FLAG in os.environ["XLA_FLAGS"]
+
+
+def test_importing_jvs_starts_no_backend_and_sets_no_flag():
+    """The library promise: ``import jvs`` (and its command package) changes no process-wide
+    setting and starts no JAX backend, so a script can still call use_xla_cpu_kernels after it."""
+    code = (
+        "import os, jvs, jvs.cli, jvs.loop\n"
+        "from jax._src import xla_bridge\n"
+        "assert not xla_bridge._backends, xla_bridge._backends\n"
+        "assert 'XLA_FLAGS' not in os.environ, os.environ['XLA_FLAGS']\n"
+    )
+    env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
+    subprocess.run([sys.executable, "-c", code], env=env, check=True, timeout=300)
