@@ -13,6 +13,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jvs import lie
+from jvs.linalg import affine
 
 
 def intrinsics(fx, fy, cx, cy, skew=0.0, dtype=jnp.float32) -> jax.Array:
@@ -137,8 +138,7 @@ def project(camera: Camera, points_cam: jax.Array) -> tuple[jax.Array, jax.Array
     z = points_cam[:, 2]
     in_front = z > 1e-6
     safe_z = jnp.where(in_front, z, 1.0)
-    hom = points_cam @ camera.a.T
-    pixels = hom[:, :2] / safe_z[:, None]
+    pixels = affine(points_cam, camera.a[:2]) / safe_z[:, None]  # the first two rows of A P
     inside = (
         (pixels[:, 0] >= 0) & (pixels[:, 0] <= camera.width) & (pixels[:, 1] >= 0) & (pixels[:, 1] <= camera.height)
     )

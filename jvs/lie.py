@@ -21,7 +21,7 @@ import jax
 import jax.numpy as jnp
 
 # the small linear algebra lives in jvs.linalg; these names are re-exported for lie's callers
-from jvs.linalg import det3, gram, inv3, mm, mv, normalize, safe_norm, smallest_eigvec_psd, spd_inverse
+from jvs.linalg import affine, det3, gram, inv3, mm, mv, normalize, safe_norm, smallest_eigvec_psd, spd_inverse
 
 __all__ = [
     "Pose",
@@ -176,11 +176,11 @@ class Pose:
 
     def apply(self, points: jax.Array) -> jax.Array:
         """(N, 3) points in B → (N, 3) points in A."""
-        return points @ self.rot.T + self.trans
+        return affine(points, self.rot, self.trans)
 
     def rotate(self, dirs: jax.Array) -> jax.Array:
         """(N, 3) directions in B → (N, 3) directions in A."""
-        return dirs @ self.rot.T
+        return affine(dirs, self.rot)
 
 
 def se3_exp(xi: jax.Array) -> Pose:

@@ -90,6 +90,30 @@ def mm(a: jax.Array, b: jax.Array) -> jax.Array:
     return jnp.sum(a[..., :, :, None] * b[..., None, :, :], axis=-2)
 
 
+def affine(points: jax.Array, m: jax.Array, t: jax.Array | None = None) -> jax.Array:
+    """``points @ mᵀ + t`` for many points through a small map, as multiply-adds over the
+    coordinates: no dot. XLA's CPU backend runs a batched dot whose contraction is 2 or 3 long
+    (the 3 × 3 projection of every image point) far below its elementwise rate (BENCHMARKS.md,
+    "XLA's CPU kernels"); the multiply-adds fuse with what surrounds them, and a GPU's TF32
+    matmul precision cannot touch them.
+
+    Args:
+      points: (..., d) points.
+      m: (k, d) matrix; ``t``: (k,) offset, or None for none.
+
+    Returns:
+      (..., k): ``m p + t`` for every point p.
+    """
+    cols = [points[..., i] for i in range(m.shape[1])]
+    rows = []
+    for j in range(m.shape[0]):
+        acc = m[j, 0] * cols[0]
+        for i in range(1, len(cols)):
+            acc = acc + m[j, i] * cols[i]
+        rows.append(acc if t is None else acc + t[j])
+    return jnp.stack(rows, axis=-1)
+
+
 def mv(a: jax.Array, x: jax.Array) -> jax.Array:
     """``a @ x`` for a small matrix, (..., n, k) × (..., k) → (..., n), as multiply-and-sum."""
     return jnp.sum(a * x[..., None, :], axis=-1)

@@ -1,4 +1,4 @@
-"""The XLA CPU setting that jvs's programs (the ``jvs`` command, ``experiments/``, the tests) run with.
+"""The CPU settings that jvs's programs (the ``jvs`` command, ``experiments/``, the tests) run with.
 
 XLA's CPU backend hands batched dots and reductions to the YNNPACK library by default. The
 closed loop is thousands of them on tiny matrices (a 3 × 3 projection of 216 points per trial,
@@ -12,12 +12,21 @@ scripts of ``experiments/``, and ``tests/conftest.py`` do. Results can differ fr
 summation orders), which a closed loop amplifies; the float64 pinned outcomes of
 ``tests/test_pinned.py`` are the same either way.
 
-To keep YNNPACK, name the flag in ``XLA_FLAGS`` yourself (any value) or set
-``JVS_XLA_CPU_KERNELS=0``.
+The same call compiles JAX's Threefry random-bit generator unrolled on the CPU
+(:func:`unroll_threefry`). JAX lowers it there as a loop of five iterations of four rounds, to
+compile faster, and every iteration copies the counters of the whole batch; the closed loop's
+pixel noise (about 1600 normal draws per trial-step at 32 samples per edge, 64 frames more for
+each trial's goal image) is the largest stage of a noisy trial-step, and the hand-over recipe's
+step runs 1.4× faster unrolled (BENCHMARKS.md, "Threefry unrolled"). The bits are the same: the
+rounds are exact integer arithmetic, only their schedule changes.
+
+To keep YNNPACK, name the flag in ``XLA_FLAGS`` yourself (any value); ``JVS_XLA_CPU_KERNELS=0``
+keeps both JAX's and XLA's defaults.
 """
 
 from __future__ import annotations
 
+import importlib
 import os
 from collections.abc import MutableMapping
 
@@ -32,6 +41,7 @@ def use_xla_cpu_kernels(environ: MutableMapping[str, str] = os.environ) -> bool:
 
     Nothing is changed when ``XLA_FLAGS`` already names the flag, when
     ``JVS_XLA_CPU_KERNELS=0``, or when the installed jaxlib is not one of :data:`KNOWN`.
+    Unless ``JVS_XLA_CPU_KERNELS=0``, it also calls :func:`unroll_threefry`.
 
     Args:
       environ: the environment to change (the process's by default).
@@ -39,8 +49,11 @@ def use_xla_cpu_kernels(environ: MutableMapping[str, str] = os.environ) -> bool:
     Returns:
       Whether the flag was added.
     """
+    if environ.get("JVS_XLA_CPU_KERNELS", "1") == "0":
+        return False
+    unroll_threefry()
     flags = environ.get("XLA_FLAGS", "")
-    if environ.get("JVS_XLA_CPU_KERNELS", "1") == "0" or FLAG.rstrip("=") in flags:
+    if FLAG.rstrip("=") in flags:
         return False
     try:
         from jaxlib import version  # reads no device, starts no backend
@@ -50,3 +63,32 @@ def use_xla_cpu_kernels(environ: MutableMapping[str, str] = os.environ) -> bool:
         return False
     environ["XLA_FLAGS"] = f"{flags} {FLAG}".strip()
     return True
+
+
+def unroll_threefry() -> bool:
+    """Lower JAX's ``threefry2x32`` primitive on the CPU unrolled, as JAX lowers it on a GPU.
+
+    It applies to programs lowered afterwards (it starts no backend and may run at any time),
+    and the generated bits are unchanged. It uses JAX internals: the primitive's module
+    (``jax._src.random.threefry2x32``, or ``jax._src.prng`` in older releases) and its unrolled
+    rule there, and ``jax._src.interpreters.mlir.register_lowering``; a release without them is
+    left as it is.
+
+    Returns:
+      Whether the unrolled lowering is now registered for the CPU.
+    """
+    try:
+        from jax._src.interpreters import mlir
+    except ImportError:
+        return False
+    for name in ("jax._src.random.threefry2x32", "jax._src.prng"):
+        try:
+            module = importlib.import_module(name)
+        except ImportError:
+            continue
+        primitive = getattr(module, "threefry2x32_p", None)
+        unrolled = getattr(module, "_threefry2x32_lowering_rule", None)
+        if primitive is not None and unrolled is not None:
+            mlir.register_lowering(primitive, unrolled, platform="cpu")
+            return True
+    return False

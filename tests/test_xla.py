@@ -10,6 +10,7 @@ import sys
 import jax
 import jax.numpy as jnp
 import pytest
+from jax.extend.random import threefry_2x32
 from jaxlib import version
 
 from jvs import xla
@@ -67,3 +68,15 @@ def test_importing_jvs_starts_no_backend_and_sets_no_flag():
     )
     env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
     subprocess.run([sys.executable, "-c", code], env=env, check=True, timeout=300)
+
+
+@pytest.mark.skipif(jax.default_backend() != "cpu", reason="a CPU lowering")
+def test_threefry_is_unrolled_on_the_cpu_and_its_bits_are_threefrys():
+    """tests/conftest.py registered the unrolled lowering: the program has no loop (JAX's own CPU
+    lowering has one), and the bits are the Threefry-2x32 known answer (Salmon et al., SC 2011)."""
+    assert xla.unroll_threefry()
+    key = jnp.array([0x13198A2E, 0x03707344], jnp.uint32)
+    count = jnp.array([0x243F6A88, 0x85A308D3], jnp.uint32)
+    f = jax.jit(threefry_2x32)
+    assert " while(" not in f.lower(key, count).compile().as_text()
+    assert [int(x) for x in f(key, count)] == [0xC4923A9C, 0x483DF7A0]
