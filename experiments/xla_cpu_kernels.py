@@ -1,15 +1,17 @@
-"""XLA's CPU kernels against YNNPACK's for the closed loop (jvs/xla.py): the same compiled loop
-twice in one process, alternating, on a CPU.
+"""The CPU settings of jvs/xla.py, one at a time, for the closed loop: the same loop compiled three
+times in one process and timed in turn, on a CPU.
 
     python experiments/xla_cpu_kernels.py [--recipe default] [--batch 1024] [--steps 50] [--samples 8] [--rounds 7]
 
 The loop is that of ``experiments/bench.py`` (``--recipe default``: the default loop, the paper's
 set 1 at 0.1 px, kinematic plant, float32, the stop rule off) or a named recipe of
-:mod:`jvs.recipes` at σ = 0.5 px with the stop rule off. The process starts with XLA's default
-(YNNPACK fusions on); the second program is compiled with the compile option that turns them
-off, which is what :func:`jvs.xla.use_xla_cpu_kernels` puts into ``XLA_FLAGS``. Printed:
-compile times, trial-steps/s (medians over the rounds), the median per-round time ratio, and
-how far the two programs' final errors are apart.
+:mod:`jvs.recipes` at σ = 0.5 px with the stop rule off. The process starts with JAX's and
+XLA's defaults; the programs are (1) the defaults (YNNPACK fusions on, Threefry lowered as a
+loop), (2) compiled with the compile option that turns the YNNPACK fusions off, which is what
+:func:`jvs.xla.use_xla_cpu_kernels` puts into ``XLA_FLAGS``, and (3) as (2), lowered again
+after :func:`jvs.xla.unroll_threefry`. Printed: compile times, trial-steps/s (medians over the
+rounds), and for each step the median per-round time ratio and how far the two programs' final
+errors are apart.
 """
 
 from __future__ import annotations
@@ -53,10 +55,20 @@ def main(argv=None) -> None:
     args = p.parse_args(argv)
     print(machine(), f"| {args.recipe}, batch {args.batch}, {args.steps} steps")
     plant, scene, trials, lp = inputs(args.recipe, args.batch, args.samples, args.steps)
-    lowered = jax.jit(lambda tr: loop.run_batch(plant, scene, tr, lp).trans_err_mm).lower(trials)
+
+    def lower():
+        return jax.jit(lambda tr: loop.run_batch(plant, scene, tr, lp).trans_err_mm).lower(trials)
+
     off = {xla.FLAG.lstrip("-").rstrip("="): ""}
+    rolled = lower()  # JAX's CPU lowering of Threefry: a loop of 5 × 4 rounds
+    xla.unroll_threefry()
+    programs = (  # each step adds one setting of jvs.xla.use_xla_cpu_kernels
+        ("YNNPACK", rolled, None),
+        ("XLA", rolled, off),
+        ("XLA + Threefry unrolled", lower(), off),
+    )
     exes, compile_s = {}, {}
-    for name, options in (("YNNPACK", None), ("XLA", off)):
+    for name, lowered, options in programs:
         t0 = time.perf_counter()
         exes[name] = lowered.compile(compiler_options=options) if options else lowered.compile()
         compile_s[name] = time.perf_counter() - t0
@@ -70,16 +82,18 @@ def main(argv=None) -> None:
     n = args.batch * args.steps
     for k in exes:
         print(f"{k}: compile {compile_s[k]:.1f} s, {n / statistics.median(times[k]):.3g} trial-steps/s")
-    ratios = [a / b for a, b in zip(times["YNNPACK"], times["XLA"], strict=True)]
-    print(
-        f"YNNPACK / XLA time per call: median {statistics.median(ratios):.2f} "
-        f"(rounds {min(ratios):.2f}–{max(ratios):.2f})"
-    )
-    a, b = outs["YNNPACK"], outs["XLA"]
-    print(
-        f"final translation errors: bitwise equal {np.array_equal(a, b)}, median |Δ| "
-        f"{float(np.median(np.abs(a - b))):.2g} mm of median {float(np.median(a)):.3g} mm"
-    )
+    names = list(exes)
+    for before, after in zip(names, names[1:]):
+        ratios = [a / b for a, b in zip(times[before], times[after], strict=True)]
+        print(
+            f"{before} / {after} time per call: median {statistics.median(ratios):.2f} "
+            f"(rounds {min(ratios):.2f}–{max(ratios):.2f})"
+        )
+        a, b = outs[before], outs[after]
+        print(
+            f"  final translation errors: bitwise equal {np.array_equal(a, b)}, median |Δ| "
+            f"{float(np.median(np.abs(a - b))):.2g} mm of median {float(np.median(a)):.3g} mm"
+        )
 
 
 if __name__ == "__main__":
