@@ -2,6 +2,7 @@
 times in one process and timed in turn, on a CPU.
 
     python experiments/xla_cpu_kernels.py [--recipe default] [--batch 1024] [--steps 50] [--samples 8] [--rounds 7]
+    python experiments/xla_cpu_kernels.py --recipe handover --batch 16 --prepare   # a queue's refill
 
 The loop is that of ``experiments/bench.py`` (``--recipe default``: the default loop, the paper's
 set 1 at 0.1 px, kinematic plant, float32, the stop rule off) or a named recipe of
@@ -11,7 +12,10 @@ loop), (2) compiled with the compile option that turns the YNNPACK fusions off, 
 :func:`jvs.xla.use_xla_cpu_kernels` puts into ``XLA_FLAGS``, and (3) as (2), lowered again
 after :func:`jvs.xla.unroll_threefry`. Printed: compile times, trial-steps/s (medians over the
 rounds), and for each step the median per-round time ratio and how far the two programs' final
-errors are apart.
+errors are apart. ``--prepare`` times the per-trial preparation instead (``jvs.loop.prepare``
+vmapped over ``--batch`` trials: the goal image of the recipe's frames, the context, the law's
+and the stop rule's constants; what a queue's refill runs for 16 trials), in trials/s, and
+compares the goal images.
 """
 
 from __future__ import annotations
@@ -52,12 +56,21 @@ def main(argv=None) -> None:
     p.add_argument("--steps", type=int, default=50)
     p.add_argument("--samples", type=int, default=8, help="samples per edge (--recipe default)")
     p.add_argument("--rounds", type=int, default=7)
+    p.add_argument("--prepare", action="store_true", help="time the per-trial preparation, not the loop")
     args = p.parse_args(argv)
     print(machine(), f"| {args.recipe}, batch {args.batch}, {args.steps} steps")
     plant, scene, trials, lp = inputs(args.recipe, args.batch, args.samples, args.steps)
 
-    def lower():
-        return jax.jit(lambda tr: loop.run_batch(plant, scene, tr, lp).trans_err_mm).lower(trials)
+    def run(tr):  # all of the preparation is returned (nothing of it is dead code)
+        if args.prepare:
+            return jax.vmap(lambda t: loop.prepare(scene, t, lp))(tr)
+        return loop.run_batch(plant, scene, tr, lp)
+
+    def compared(out):  # what two programs' outputs are compared by
+        return out.ctx.goal.edge_samples if args.prepare else out.trans_err_mm
+
+    def lower():  # a new function each time: jit's caches would return the first lowering
+        return jax.jit(lambda tr: run(tr)).lower(trials)
 
     off = {xla.FLAG.lstrip("-").rstrip("="): ""}
     rolled = lower()  # JAX's CPU lowering of Threefry: a loop of 5 × 4 rounds
@@ -72,16 +85,16 @@ def main(argv=None) -> None:
         t0 = time.perf_counter()
         exes[name] = lowered.compile(compiler_options=options) if options else lowered.compile()
         compile_s[name] = time.perf_counter() - t0
-    outs = {k: np.asarray(jax.block_until_ready(e(trials))) for k, e in exes.items()}  # warm
+    outs = {k: np.asarray(compared(jax.block_until_ready(e(trials)))) for k, e in exes.items()}  # warm
     times = {k: [] for k in exes}
     for _ in range(args.rounds):
         for k, e in exes.items():
             t0 = time.perf_counter()
             jax.block_until_ready(e(trials))
             times[k].append(time.perf_counter() - t0)
-    n = args.batch * args.steps
+    n, unit = (args.batch, "trials") if args.prepare else (args.batch * args.steps, "trial-steps")
     for k in exes:
-        print(f"{k}: compile {compile_s[k]:.1f} s, {n / statistics.median(times[k]):.3g} trial-steps/s")
+        print(f"{k}: compile {compile_s[k]:.1f} s, {n / statistics.median(times[k]):.3g} {unit}/s")
     names = list(exes)
     for before, after in zip(names, names[1:]):
         ratios = [a / b for a, b in zip(times[before], times[after], strict=True)]
@@ -90,9 +103,10 @@ def main(argv=None) -> None:
             f"(rounds {min(ratios):.2f}–{max(ratios):.2f})"
         )
         a, b = outs[before], outs[after]
+        what, of = ("goal images' edge samples", "px") if args.prepare else ("final translation errors", "mm")
         print(
-            f"  final translation errors: bitwise equal {np.array_equal(a, b)}, median |Δ| "
-            f"{float(np.median(np.abs(a - b))):.2g} mm of median {float(np.median(a)):.3g} mm"
+            f"  {what}: bitwise equal {np.array_equal(a, b)}, median |Δ| "
+            f"{float(np.median(np.abs(a - b))):.2g} {of} of median {float(np.median(a)):.3g} {of}"
         )
 
 

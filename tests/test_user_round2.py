@@ -62,8 +62,9 @@ def _printed_commands(text: str) -> list[list[str]]:
 
 SWEEP = {
     "sweep": {"n_trials": 32, "chunk_size": 2, "block_size": 2, "seed": 3},
-    # the oracle keeps the compile short; 300 steps of scan make each chunk take a while
-    "loop": {"estimator": "oracle", "horizon": {"max_steps": 300}},
+    # the oracle keeps the compile short; 1000 steps of scan make each chunk take a while, so the
+    # interrupt sent on reading chunk 1's line reaches the process before its last chunk is done
+    "loop": {"estimator": "oracle", "horizon": {"max_steps": 1000}},
     "output": {"figures": False},
 }
 
