@@ -93,9 +93,11 @@ def mm(a: jax.Array, b: jax.Array) -> jax.Array:
 def affine(points: jax.Array, m: jax.Array, t: jax.Array | None = None) -> jax.Array:
     """``points @ mᵀ + t`` for many points through a small map, as multiply-adds over the
     coordinates: no dot. XLA's CPU backend runs a batched dot whose contraction is 2 or 3 long
-    (the 3 × 3 projection of every image point) far below its elementwise rate (BENCHMARKS.md,
-    "XLA's CPU kernels"); the multiply-adds fuse with what surrounds them, and a GPU's TF32
-    matmul precision cannot touch them.
+    (the 3 × 3 projection of every image point) far below its elementwise rate; the
+    multiply-adds fuse with what surrounds them, and a GPU's TF32 matmul precision cannot touch
+    them. Where ``points`` is a long elementwise chain that other ops read too (the noisy pixels),
+    XLA copies the chain into each fusion that reads it, and a dot is cheaper: the estimator
+    keeps its dots (BENCHMARKS.md, "Threefry unrolled, and the projection as multiply-adds").
 
     Args:
       points: (..., d) points.

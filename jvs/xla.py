@@ -14,11 +14,12 @@ summation orders), which a closed loop amplifies; the float64 pinned outcomes of
 
 The same call compiles JAX's Threefry random-bit generator unrolled on the CPU
 (:func:`unroll_threefry`). JAX lowers it there as a loop of five iterations of four rounds, to
-compile faster, and every iteration copies the counters of the whole batch; the closed loop's
-pixel noise (about 1600 normal draws per trial-step at 32 samples per edge, 64 frames more for
-each trial's goal image) is the largest stage of a noisy trial-step, and the hand-over recipe's
-step runs 1.4× faster unrolled (BENCHMARKS.md, "Threefry unrolled"). The bits are the same: the
-rounds are exact integer arithmetic, only their schedule changes.
+compile faster, and every iteration copies the counters of the whole batch. A trial's goal
+image is 64 noisy frames in the hand-over recipe (1584 normal draws each at 32 samples per
+edge): unrolled, a queue's per-trial preparation of 16 trials is 1.36× faster, its goal image
+3.5×, and the closed loop's step runs as fast as before (BENCHMARKS.md, "Threefry unrolled, and the
+projection as multiply-adds").
+The bits are the same: the rounds are exact integer arithmetic, only their schedule changes.
 
 To keep YNNPACK, name the flag in ``XLA_FLAGS`` yourself (any value); ``JVS_XLA_CPU_KERNELS=0``
 keeps both JAX's and XLA's defaults.

@@ -62,9 +62,8 @@ def _printed_commands(text: str) -> list[list[str]]:
 
 SWEEP = {
     "sweep": {"n_trials": 32, "chunk_size": 2, "block_size": 2, "seed": 3},
-    # the oracle keeps the compile short; 1000 steps of scan make each chunk take a while, so the
-    # interrupt sent on reading chunk 1's line reaches the process before its last chunk is done
-    "loop": {"estimator": "oracle", "horizon": {"max_steps": 1000}},
+    # the oracle keeps the compile short; 300 steps of scan make each chunk take a while
+    "loop": {"estimator": "oracle", "horizon": {"max_steps": 300}},
     "output": {"figures": False},
 }
 
@@ -86,7 +85,13 @@ def reference(work):
 
 def test_sigint_then_the_same_command_resumes_bitwise(work, reference):
     cmd = [sys.executable, "-m", "jvs.cli", "sweep", "sweep.yaml", "--out", "run"]
-    proc = subprocess.Popen(cmd, cwd=work, env=_env(str(work / "cache")), stderr=subprocess.PIPE, text=True)
+    # A child inherits an ignored SIGINT (a shell starts background jobs so), not a handled one:
+    # with the suite run in the background the interrupt would be lost.
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        proc = subprocess.Popen(cmd, cwd=work, env=_env(str(work / "cache")), stderr=subprocess.PIPE, text=True)
+    finally:
+        signal.signal(signal.SIGINT, previous)
     lines = []
     for line in proc.stderr:  # interrupt once two chunks are written
         lines.append(line)

@@ -72,8 +72,9 @@ def test_importing_jvs_starts_no_backend_and_sets_no_flag():
 
 @pytest.mark.skipif(jax.default_backend() != "cpu", reason="a CPU lowering")
 def test_threefry_is_unrolled_on_the_cpu_and_its_bits_are_threefrys():
-    """tests/conftest.py registered the unrolled lowering: the program has no loop (JAX's own CPU
-    lowering has one), and the bits are the Threefry-2x32 known answer (Salmon et al., SC 2011)."""
+    """With the unrolled lowering (which tests/conftest.py's use_xla_cpu_kernels registers too) the
+    program has no loop (JAX's own CPU lowering has one), and its bits are the Threefry-2x32
+    known answer (Salmon et al., SC 2011)."""
     assert xla.unroll_threefry()
     key = jnp.array([0x13198A2E, 0x03707344], jnp.uint32)
     count = jnp.array([0x243F6A88, 0x85A308D3], jnp.uint32)
