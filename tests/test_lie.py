@@ -272,3 +272,22 @@ def test_spd_inverse(rng, n):
     inv = np.linalg.inv(g)  # normwise, as the conditioning allows: κ ε = 1e10 × 2e-16
     assert np.linalg.norm(np.asarray(lie.spd_inverse(jnp.asarray(g))) - inv) < 1e-5 * np.linalg.norm(inv)
     check_grads(lie.spd_inverse, (jnp.asarray(r @ r.T),), order=1, modes=["rev"])
+
+
+def test_affine_is_the_matrix_product_and_pose_apply_uses_it(rng):
+    """``linalg.affine`` (multiply-adds over the coordinates) equals ``points @ mᵀ + t`` for any
+    leading shape, with and without t; Pose.apply and Pose.rotate are it."""
+    from jvs import linalg
+
+    pts = rng.normal(size=(4, 5, 3))
+    m, t = rng.normal(size=(2, 3)), rng.normal(size=2)
+    np.testing.assert_allclose(
+        np.asarray(linalg.affine(jnp.asarray(pts), jnp.asarray(m), jnp.asarray(t))), pts @ m.T + t, rtol=1e-12
+    )
+    np.testing.assert_allclose(np.asarray(linalg.affine(jnp.asarray(pts), jnp.asarray(m))), pts @ m.T, rtol=1e-12)
+    rot = Rotation.random(random_state=1).as_matrix()
+    pose = lie.Pose(jnp.asarray(rot), jnp.asarray([0.1, -0.2, 0.3]))
+    np.testing.assert_allclose(
+        np.asarray(pose.apply(jnp.asarray(pts[0]))), pts[0] @ rot.T + [0.1, -0.2, 0.3], rtol=1e-12
+    )
+    np.testing.assert_allclose(np.asarray(pose.rotate(jnp.asarray(pts[0]))), pts[0] @ rot.T, rtol=1e-12)
