@@ -3,6 +3,7 @@ times in one process and timed in turn, on a CPU.
 
     python experiments/xla_cpu_kernels.py [--recipe default] [--batch 1024] [--steps 50] [--samples 8] [--rounds 7]
     python experiments/xla_cpu_kernels.py --recipe handover --batch 16 --prepare   # a queue's refill
+    python experiments/xla_cpu_kernels.py --recipe handover --batch 16 --prepare goal_image
 
 The loop is that of ``experiments/bench.py`` (``--recipe default``: the default loop, the paper's
 set 1 at 0.1 px, kinematic plant, float32, the stop rule off) or a named recipe of
@@ -15,7 +16,8 @@ rounds), and for each step the median per-round time ratio and how far the two p
 errors are apart. ``--prepare`` times the per-trial preparation instead (``jvs.loop.prepare``
 vmapped over ``--batch`` trials: the goal image of the recipe's frames, the context, the law's
 and the stop rule's constants; what a queue's refill runs for 16 trials), in trials/s, and
-compares the goal images.
+compares the goal images; ``--prepare goal_image`` times the goal image alone
+(``jvs.loop.goal_measurement``).
 """
 
 from __future__ import annotations
@@ -56,17 +58,29 @@ def main(argv=None) -> None:
     p.add_argument("--steps", type=int, default=50)
     p.add_argument("--samples", type=int, default=8, help="samples per edge (--recipe default)")
     p.add_argument("--rounds", type=int, default=7)
-    p.add_argument("--prepare", action="store_true", help="time the per-trial preparation, not the loop")
+    p.add_argument(
+        "--prepare",
+        nargs="?",
+        const="all",
+        choices=["all", "goal_image"],
+        help="time the per-trial preparation (or its goal image alone), not the loop",
+    )
     args = p.parse_args(argv)
     print(machine(), f"| {args.recipe}, batch {args.batch}, {args.steps} steps")
     plant, scene, trials, lp = inputs(args.recipe, args.batch, args.samples, args.steps)
 
-    def run(tr):  # all of the preparation is returned (nothing of it is dead code)
+    samples = scene.target.edge_samples(lp.sensing.samples_per_edge)
+
+    def run(tr):  # all of what is timed is returned (nothing of it is dead code)
+        if args.prepare == "goal_image":
+            return jax.vmap(lambda t: loop.goal_measurement(scene, t, lp, samples, t.key))(tr)
         if args.prepare:
             return jax.vmap(lambda t: loop.prepare(scene, t, lp))(tr)
         return loop.run_batch(plant, scene, tr, lp)
 
     def compared(out):  # what two programs' outputs are compared by
+        if args.prepare == "goal_image":
+            return out.edge_samples
         return out.ctx.goal.edge_samples if args.prepare else out.trans_err_mm
 
     def lower():  # a new function each time: jit's caches would return the first lowering

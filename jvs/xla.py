@@ -16,8 +16,8 @@ The same call compiles JAX's Threefry random-bit generator unrolled on the CPU
 (:func:`unroll_threefry`). JAX lowers it there as a loop of five iterations of four rounds, to
 compile faster, and every iteration copies the counters of the whole batch. A trial's goal
 image is 64 noisy frames in the hand-over recipe (1584 normal draws each at 32 samples per
-edge): unrolled, a queue's per-trial preparation of 16 trials is 1.36× faster, its goal image
-3.5×, and the closed loop's step runs as fast as before (BENCHMARKS.md, "Threefry unrolled, and the
+edge): unrolled, a queue's per-trial preparation of 16 trials is 1.4× faster, its goal image
+1.6–1.9×, and the closed loop's step runs as fast as before (BENCHMARKS.md, "Threefry unrolled, and the
 projection as multiply-adds").
 The bits are the same: the rounds are exact integer arithmetic, only their schedule changes.
 

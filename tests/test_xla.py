@@ -1,5 +1,6 @@
-"""`jvs.xla.use_xla_cpu_kernels`: the flag goes into XLA_FLAGS unless the caller decided, and in
-this process (tests/conftest.py calls it) the CPU programs carry no YNNPACK fusion."""
+"""`jvs.xla.use_xla_cpu_kernels`: the flag goes into XLA_FLAGS unless the caller decided, in
+this process (tests/conftest.py calls it) the CPU programs carry no YNNPACK fusion, and JAX's
+Threefry is lowered unrolled with its known bits."""
 
 from __future__ import annotations
 
