@@ -421,7 +421,7 @@ def make_context(a_est: jax.Array, goal: cam.Measurement, lines_by_direction=())
 
 def _conditioned(samples: jax.Array, conditioner: jax.Array) -> jax.Array:
     """(E, S, 2) pixel samples mapped by an affine (3, 3) ``conditioner``."""
-    return samples @ conditioner[:2, :2].T + conditioner[:2, 2]
+    return linalg.affine(samples, conditioner[:2, :2], conditioner[:2, 2])
 
 
 def _conditioned_lines(samples: jax.Array, conditioner: jax.Array) -> jax.Array:

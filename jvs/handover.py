@@ -208,7 +208,8 @@ def feature_error(ctx: Context, current: Measurement, lines: jax.Array | None) -
     e = (current.corners - ctx.goal.corners).reshape(-1)
     if lines is None:
         return e
-    dist = jnp.einsum("esk,ek->es", current.edge_samples, lines[:, :2]) + lines[:, None, 2]
+    pts = current.edge_samples  # n·p + c of every sample p against its line's (n, c), as multiply-adds
+    dist = pts[..., 0] * lines[:, None, 0] + pts[..., 1] * lines[:, None, 1] + lines[:, None, 2]
     return jnp.concatenate([e, dist.reshape(-1)])
 
 

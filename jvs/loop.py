@@ -361,6 +361,11 @@ class LoopState(NamedTuple):
       endgame: the endgame's state (:class:`jvs.dwell.Look`); None without one.
       last_corners: (N, 2) the last frame's tracked corners, the tracker's prediction for the
         next frame (image mode); None for the ideal camera.
+      frame: the :class:`jvs.camera.Measurement` of the coming step, the image at the current
+        pose (taken with that step's key, :func:`measure`). It is taken at the end of the step
+        before (at step 0 by :func:`initial_state`) so that it enters the step as one array:
+        XLA's CPU backend copies an image computed inside the step, its noise generator
+        included, into every fusion that reads it.
     """
 
     plant: Any
@@ -375,6 +380,7 @@ class LoopState(NamedTuple):
     smoother: Any = None
     endgame: Any = None
     last_corners: jax.Array | None = None
+    frame: cam.Measurement | None = None
 
 
 @jax.tree_util.register_dataclass
@@ -522,8 +528,27 @@ def _outcome(valid, est_ok, twist_ok, converged) -> jax.Array:
     )
 
 
+def _step_keys(prep: Prepared, i) -> tuple[jax.Array, jax.Array]:
+    """``(k_img, k_est)``: the PRNG keys of step ``i``'s image noise and of its estimator."""
+    k_img, k_est = jax.random.split(jax.random.fold_in(prep.key_run, i))
+    return k_img, k_est
+
+
+def measure(plant: Plant, scene: Scene, trial: Trial, loop: Loop, prep: Prepared, state: LoopState, i) -> cam.Measurement:
+    """The image that step ``i`` reads: the target seen from the camera of ``state``'s plant, with
+    the noise of step ``i``'s key (image mode: tracked from ``state.last_corners``)."""
+    cam_pose = plant.tool_pose(state.plant).compose(prep.mount)
+    with jax.named_scope("observe"):
+        return observe(
+            scene, cam_pose, prep.samples, _step_keys(prep, i)[0], trial.noise_px, state.last_corners, loop.samples_per_edge
+        )
+
+
 def step(plant: Plant, scene: Scene, trial: Trial, loop: Loop, prep: Prepared, state: LoopState, i):
     """One control period: measure → endgame → estimate → smooth → law → stop → plant → outcome.
+
+    The measurement is ``state.frame``; the step ends by taking the next step's
+    (:func:`measure` at the new pose, with the key of step ``i + 1``).
 
     Returns:
       ``(state, out)``: the next :class:`LoopState` and the per-step dict of
@@ -532,9 +557,7 @@ def step(plant: Plant, scene: Scene, trial: Trial, loop: Loop, prep: Prepared, s
     law, rule, endgame = control.LAWS[loop.law], stop_rule(loop), loop.endgame
     tool = plant.tool_pose(state.plant)
     cam_pose = tool.compose(prep.mount)
-    k_img, k_est = jax.random.split(jax.random.fold_in(prep.key_run, i))
-    with jax.named_scope("observe"):  # measure
-        frame = observe(scene, cam_pose, prep.samples, k_img, trial.noise_px, state.last_corners, loop.samples_per_edge)
+    frame, k_est = state.frame, _step_keys(prep, i)[1]  # measure (taken at the end of the step before)
     ctx = prep.ctx
     if _reads_truth(loop, trial.gains):  # analysis only: handed the true relative pose
         relative = scene.goal_camera.inverse().compose(cam_pose)
@@ -593,6 +616,8 @@ def step(plant: Plant, scene: Scene, trial: Trial, loop: Loop, prep: Prepared, s
         endgame=unless_done(look, state.endgame),
         last_corners=unless_done(None if state.last_corners is None else frame.corners, state.last_corners),
     )
+    # the next step's image, at the pose it starts from
+    new_state = new_state._replace(frame=measure(plant, scene, trial, loop, prep, new_state, i + 1))
     out = None
     if loop.save.trajectory:
         out = dict(
@@ -623,7 +648,7 @@ def initial_state(plant: Plant, scene: Scene, trial: Trial, loop: Loop, prep: Pr
     look = None
     if loop.endgame is not None:
         look = loop.endgame.init(scene.target.corners.shape[0], prep.samples.shape[:2], dtype)
-    return LoopState(
+    state = LoopState(
         plant=state0,
         done=fault0 > 0,
         outcome=jnp.where(fault0 > 0, fault0, Outcome.TIMEOUT).astype(jnp.int32),
@@ -637,6 +662,7 @@ def initial_state(plant: Plant, scene: Scene, trial: Trial, loop: Loop, prep: Pr
         endgame=look,
         last_corners=detect(scene, first_camera),
     )
+    return state._replace(frame=measure(plant, scene, trial, loop, prep, state, 0))
 
 
 def check_compatible(scene: Scene, trial: Trial, loop: Loop) -> None:
