@@ -455,15 +455,23 @@ def noise_floor_inputs(scene: Scene, trial: Trial, loop: Loop, ctx: epipolar.Con
 
 def goal_measurement(scene: Scene, trial: Trial, loop: Loop, samples: jax.Array, key: jax.Array) -> cam.Measurement:
     """The goal image: one frame at the goal, or the mean of ``loop.sensing.goal_frames`` frames at
-    rest (summed one frame at a time: memory O(1)); ``samples`` (E, S, 3) are the edge samples."""
+    rest; ``samples`` (E, S, 3) are the edge samples.
+
+    Ideal camera: the mean of n frames at rest, each the same projections plus independent
+    white noise σ, is the projections plus white noise σ/√n, exactly; it is drawn so, as one
+    frame (n× fewer draws). Image mode: the n rendered and tracked frames are summed one at a
+    time (memory O(1)).
+    """
     goal_corners = detect(scene, scene.goal_camera)
     n = loop.sensing.goal_frames
 
-    def goal_frame(key):
-        return observe(scene, scene.goal_camera, samples, key, trial.noise_px, goal_corners, loop.samples_per_edge)
+    def goal_frame(key, noise_px=trial.noise_px):
+        return observe(scene, scene.goal_camera, samples, key, noise_px, goal_corners, loop.samples_per_edge)
 
     if n == 1:
         return goal_frame(key)
+    if scene.imaging is None:
+        return goal_frame(key, trial.noise_px / jnp.sqrt(jnp.asarray(n, trial.noise_px.dtype)))
 
     def add_frame(acc, key):
         frame = goal_frame(key)
