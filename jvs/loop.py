@@ -1,7 +1,9 @@
 """One closed-loop trial as a pure function rolled out over a horizon; batch with ``jax.vmap``.
 
 Per control period (:func:`step`): **measure** — the plant's tool pose carries the true camera
-(through the mount, eq 11) and the camera images the target with fresh pixel noise; **endgame**
+(through the mount, eq 11) and the camera images the target with fresh pixel noise (taken at
+the end of the period before, at the pose the plant reached, it enters the step in the carry:
+``LoopState.frame``); **endgame**
 — an optional endgame near the goal picks what is estimated (:class:`jvs.dwell.LookAndMove`: the
 mean of frames at rest); **estimate** — the estimator turns the current and the goal image into
 H∞, θ, axis, directions and d(T) using ``a_est`` only; **smooth** — an optional smoother fuses it

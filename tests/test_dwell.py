@@ -193,6 +193,29 @@ def test_goal_frames_average_the_goal_image(scene64):
     assert sigmas[1] == pytest.approx(sigmas[0] / 8, rel=0.3)
 
 
+def test_goal_image_of_n_frames_has_the_mean_of_n_frames_noise(scene64):
+    # the mean of n frames at rest: the noise-free projections plus white noise of σ/√n on every
+    # coordinate, independent of the projections and of each other
+    trials = paper.trials_for(paper.SETS[2], 8, 3, control.Gains.default(jnp.float64), 0.5, dtype=jnp.float64)
+    lp = loop.Loop(sensing=loop.Sensing(samples_per_edge=8, goal_frames=16))
+    samples = scene64.target.edge_samples(8)
+    clean = jax.tree.map(lambda t: t[0], trials)
+    clean = dataclasses.replace(clean, noise_px=jnp.zeros((), jnp.float64))
+    truth = loop.goal_measurement(scene64, clean, lp, samples, clean.key)
+    goal = jax.vmap(lambda t: loop.goal_measurement(scene64, t, lp, samples, t.key))(trials)
+    noise = np.concatenate(
+        [
+            (np.asarray(goal.corners) - np.asarray(truth.corners)).reshape(8, -1),
+            (np.asarray(goal.edge_samples) - np.asarray(truth.edge_samples)).reshape(8, -1),
+        ],
+        axis=1,
+    )  # (8 trials, 2N + 2ES coordinates)
+    assert np.std(noise) == pytest.approx(0.5 / 4, rel=0.05)  # 8 × 432 draws: the std's scatter is ~1 %
+    assert abs(np.mean(noise)) < 3 * 0.125 / np.sqrt(noise.size)
+    assert abs(np.corrcoef(noise[:, :-1].ravel(), noise[:, 1:].ravel())[0, 1]) < 0.05  # neighbours independent
+    assert not np.array_equal(noise[0], noise[1])  # each trial its own draw
+
+
 @pytest.mark.parametrize(
     "fields, name",
     [
