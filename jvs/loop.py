@@ -488,6 +488,11 @@ def goal_measurement(scene: Scene, trial: Trial, loop: Loop, samples: jax.Array,
 def prepare(scene: Scene, trial: Trial, loop: Loop) -> Prepared:
     """The per-trial constants of :func:`run_trial`: the goal image, the estimator context and
     the stop rule's thresholds (per endgame level too)."""
+    with jax.named_scope("prepare"):
+        return _prepare(scene, trial, loop)
+
+
+def _prepare(scene: Scene, trial: Trial, loop: Loop) -> Prepared:
     samples = scene.target.edge_samples(loop.sensing.samples_per_edge)
     key_goal, key_run = jax.random.split(trial.key)
     goal_meas = goal_measurement(scene, trial, loop, samples, key_goal)
@@ -544,14 +549,13 @@ def _step_keys(prep: Prepared, i) -> tuple[jax.Array, jax.Array]:
     return k_img, k_est
 
 
-def measure(plant: Plant, scene: Scene, trial: Trial, loop: Loop, prep: Prepared, state: LoopState, i) -> cam.Measurement:
-    """The image that step ``i`` reads: the target seen from the camera of ``state``'s plant, with
-    the noise of step ``i``'s key (image mode: tracked from ``state.last_corners``)."""
-    cam_pose = plant.tool_pose(state.plant).compose(prep.mount)
+def measure(plant: Plant, scene: Scene, trial: Trial, loop: Loop, prep: Prepared, state: LoopState, i):
+    """The :class:`jvs.camera.Measurement` that step ``i`` reads: the target seen from the camera
+    of ``state``'s plant, with the noise of step ``i``'s key (image mode: tracked from
+    ``state.last_corners``)."""
+    cam_pose, key = plant.tool_pose(state.plant).compose(prep.mount), _step_keys(prep, i)[0]
     with jax.named_scope("observe"):
-        return observe(
-            scene, cam_pose, prep.samples, _step_keys(prep, i)[0], trial.noise_px, state.last_corners, loop.samples_per_edge
-        )
+        return observe(scene, cam_pose, prep.samples, key, trial.noise_px, state.last_corners, loop.samples_per_edge)
 
 
 def step(plant: Plant, scene: Scene, trial: Trial, loop: Loop, prep: Prepared, state: LoopState, i):
@@ -585,7 +589,8 @@ def step(plant: Plant, scene: Scene, trial: Trial, loop: Loop, prep: Prepared, s
         twist = law.command(trial.gains, ctx, meas, est)
     twist_ok = jnp.all(jnp.isfinite(twist))
     twist = jnp.where(twist_ok, twist, jnp.zeros_like(twist))
-    holds, residual = rule.check(thresholds, ctx, meas, est)  # stop
+    with jax.named_scope("stop"):  # stop
+        holds, residual = rule.check(thresholds, ctx, meas, est)
     held = jnp.where(holds & ~looking, state.held + 1, 0).astype(jnp.int32)
     converged, est_ok, look = held >= rule.hold, est.ok, None
     if endgame is not None:  # the per-frame rule starts the endgame; only a look's mean stops

@@ -1,0 +1,152 @@
+"""Where the compiled closed loop's time goes, by the source line that made each XLA operation.
+
+    python experiments/profile_loop.py [--recipe handover] [--batch 256] [--steps 100] [--top 20]
+
+Runs a recipe of :mod:`jvs.recipes` (``default``: the default loop) at σ = 0.5 px with the stop
+rule off, the paper's set 1, kinematic plant, float32, ``--batch`` trials for ``--steps`` steps
+(a fixed-horizon scan), once to compile and once under ``jax.profiler``. Each operation XLA's CPU
+runtime ran (a fusion, a dot, a loop) is charged its exclusive time (its duration less that of
+the operations it ran inside it) on the thread that ran it, and named by the innermost jvs
+function of the stack it was traced from (the compiled program's stack frames). Printed: the
+wall time per trial-step, the busy thread-time per trial-step (the CPU's threads together) and
+how much of the threads' time of the profiled run it is, then the thread-time
+per trial-step of the loop's stages (the ``jax.named_scope`` of :func:`jvs.loop.step`:
+observe, estimate, smooth, control, stop, plant; ``prepare`` is :func:`jvs.loop.prepare`, the
+per-trial work before the first step, spread over the steps; ``other`` the rest of the step,
+the outcome and the carry's bookkeeping, ``unattributed`` what XLA added, such as copies), and
+of the ``--top`` source lines.
+
+The trace's own cost makes the profiled run somewhat slower than the unprofiled one; compare
+shares, and compare runs of one process or of one machine state.
+"""
+
+from __future__ import annotations
+
+import collections
+import glob
+import re
+import tempfile
+import time
+
+import jax
+import jax.numpy as jnp
+from common import machine, parser
+
+from jvs import config as cfgmod
+from jvs import factory, loop, paper
+
+STAGES = ("prepare", "observe", "estimate", "smooth", "control", "stop", "plant")
+
+
+def inputs(recipe: str, batch: int, steps: int):
+    """(plant, scene, trials, loop): a recipe at σ = 0.5 px, stop rule off, fixed horizon."""
+    section = dict(stop=dict(kind="never"), horizon=dict(max_steps=steps), rollout=dict(kind="scan"))
+    if recipe != "default":
+        section["preset"] = recipe
+    setup = factory.build(cfgmod.from_dict(dict(loop=section)), jnp.float32)
+    trials = paper.trials_for(paper.SETS[0], batch, 0, setup.gains, 0.5, dtype=jnp.float32)
+    return setup.plant, setup.scene, trials, setup.loop
+
+
+def exclusive_times(trace_dir: str) -> tuple[collections.Counter, int]:
+    """Exclusive nanoseconds per XLA operation name over the runtime's worker threads, and the
+    number of worker threads seen."""
+    from jax.profiler import ProfileData  # noqa: PLC0415 (only this script needs it)
+
+    path = sorted(glob.glob(f"{trace_dir}/**/*.xplane.pb", recursive=True))[-1]
+    total, threads = collections.Counter(), 0
+    for plane in ProfileData.from_file(path).planes:
+        for line in plane.lines:
+            if not line.name.startswith("tf_XLAEigen"):  # the runtime's worker threads
+                continue
+            events = sorted(((e.start_ns, e.duration_ns, e.name) for e in line.events), key=lambda e: (e[0], -e[1]))
+            stack: list = []  # (end, name) of the enclosing operations
+            seen = False
+            for start, duration, name in events:
+                while stack and stack[-1][0] <= start:
+                    stack.pop()
+                if stack:
+                    total[stack[-1][1]] -= duration
+                total[name] += duration
+                stack.append((start + duration, name))
+                seen = seen or not name.startswith(("ThunkExecutor", "SlinkyThreadPool"))
+            threads += seen
+    for name in [n for n in total if n.startswith(("ThunkExecutor", "SlinkyThreadPool"))]:
+        del total[name]  # waiting, not work
+    return total, threads
+
+
+def _section(lines: list[str], title: str) -> dict[int, str]:
+    start = lines.index(title)
+    out = {}
+    for line in lines[start + 1 :]:
+        m = re.match(r"(\d+) (.*)", line)
+        if not m:
+            break
+        out[int(m.group(1))] = m.group(2)
+    return out
+
+
+def origins(hlo: str) -> dict[str, tuple[str, str]]:
+    """Operation name → (stage, innermost ``function:line``) from the compiled program's text."""
+    lines = hlo.splitlines()
+    functions = {k: v.strip('"') for k, v in _section(lines, "FunctionNames").items()}
+    locations = {k: dict(re.findall(r"(\w+)=(\w+)", v)) for k, v in _section(lines, "FileLocations").items()}
+    frames = {k: dict(re.findall(r"(\w+)=(\w+)", v)) for k, v in _section(lines, "StackFrames").items()}
+
+    def innermost(frame_id: int) -> str:  # the frame's own location (the text gives no parents)
+        if frame_id not in frames:
+            return "?"
+        loc = locations[int(frames[frame_id]["file_location_id"])]
+        return f"{functions[int(loc['function_name_id'])]}:{loc['line']}"
+
+    out = {}
+    for line in lines:
+        m = re.match(r"\s*%?([\w.\-]+) = .*?op_name=\"([^\"]*)\".*?stack_frame_id=(\d+)", line)
+        if m:
+            scopes = m.group(2).split("/")
+            out[m.group(1)] = (next((s for s in STAGES if s in scopes), "other"), innermost(int(m.group(3))))
+    return out
+
+
+def main(argv=None) -> None:
+    p = parser(__doc__)
+    p.add_argument("--recipe", default="handover", help="a recipe of jvs.recipes, or default")
+    p.add_argument("--batch", type=int, default=256)
+    p.add_argument("--steps", type=int, default=100)
+    p.add_argument("--top", type=int, default=20)
+    args = p.parse_args(argv)
+    plant, scene, trials, lp = inputs(args.recipe, args.batch, args.steps)
+    run = jax.jit(lambda tr: loop.run_batch(plant, scene, tr, lp))
+    compiled = run.lower(trials).compile()
+    jax.block_until_ready(compiled(trials))
+    t0 = time.perf_counter()
+    jax.block_until_ready(compiled(trials))
+    wall = time.perf_counter() - t0
+    with tempfile.TemporaryDirectory() as trace_dir:
+        jax.profiler.start_trace(trace_dir)
+        t0 = time.perf_counter()
+        jax.block_until_ready(compiled(trials))
+        traced = time.perf_counter() - t0
+        jax.profiler.stop_trace()
+        times, threads = exclusive_times(trace_dir)
+    where = origins(compiled.as_text())
+    n = args.batch * args.steps
+    busy = sum(times.values())
+    print(f"{machine()} | {args.recipe}, batch {args.batch}, {args.steps} steps")
+    print(
+        f"wall {1e6 * wall / n:.1f} µs per trial-step; busy {busy / n / 1e3:.1f} µs of thread-time per trial-step "
+        f"on {threads} threads, busy {busy / (threads * traced * 1e9):.0%} of the profiled run's wall\n"
+    )
+    for title, key in (("stage", 0), ("source line (innermost jvs function)", 1)):
+        by = collections.Counter()
+        for name, ns in times.items():
+            by[where.get(name, ("unattributed", "unattributed"))[key]] += ns
+        print(f"| {title} | µs per trial-step | share |\n|---|---|---|")
+        for k, ns in by.most_common(None if key == 0 else args.top):
+            print(f"| {k} | {ns / n / 1e3:.2f} | {ns / busy:.0%} |")
+        print()
+
+
+if __name__ == "__main__":
+    main()
