@@ -572,6 +572,8 @@ def step(plant: Plant, scene: Scene, trial: Trial, loop: Loop, prep: Prepared, s
     tool = plant.tool_pose(state.plant)
     cam_pose = tool.compose(prep.mount)
     frame, k_est = state.frame, _step_keys(prep, i)[1]  # measure (taken at the end of the step before)
+    if frame is None:
+        raise ValueError("state.frame is None: start the rollout from jvs.loop.initial_state")
     ctx = prep.ctx
     if _reads_truth(loop, trial.gains):  # analysis only: handed the true relative pose
         relative = scene.goal_camera.inverse().compose(cam_pose)
