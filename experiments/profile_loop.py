@@ -104,7 +104,7 @@ def origins(hlo: str) -> dict[str, tuple[str, str]]:
     for line in lines:
         m = re.match(r"\s*%?([\w.\-]+) = .*?op_name=\"([^\"]*)\".*?stack_frame_id=(\d+)", line)
         if m:
-            scopes = m.group(2).split("/")
+            scopes = {re.sub(r"^(?:vmap|jvp|transpose)\((.*)\)$", r"\1", part) for part in m.group(2).split("/")}
             out[m.group(1)] = (next((s for s in STAGES if s in scopes), "other"), innermost(int(m.group(3))))
     return out
 
