@@ -130,7 +130,8 @@ class Scan:
     Attributes:
       checkpoint: rematerialise each step in the reverse pass (``jax.checkpoint`` on the scan
         body): reverse-mode memory per trial-step falls from ≈ 31 kB to the carry's ≈ 50 B for
-        about 1.8× the time per gradient (BENCHMARKS.md); no effect on values.
+        about 1.8× the time per gradient (BENCHMARKS.md); no effect on values. The carry then
+        holds no image (``LoopState.frame`` is None): each step takes its own inside.
     """
 
     kind: ClassVar[str] = "scan"
@@ -771,7 +772,17 @@ def run_trial(plant: Plant, scene: Scene, trial: Trial, loop: Loop) -> Result:
         scene, trial = jax.tree.map(_guard_float, (scene, trial))
     prep = prepare(scene, trial, loop)
     state0 = initial_state(plant, scene, trial, loop, prep)
-    body = functools.partial(step, plant, scene, trial, loop, prep)
+    one_step = functools.partial(step, plant, scene, trial, loop, prep)
+
+    def imaging_step(state: LoopState, i):  # a carry without the image: take it inside the step
+        new, out = one_step(state._replace(frame=measure(plant, scene, trial, loop, prep, state, i)), i)
+        return new._replace(frame=None), out
+
+    body = one_step
+    if isinstance(loop.rollout, Scan) and loop.rollout.checkpoint:
+        # the reverse pass keeps the carry of every step, so it carries no image (the same key
+        # and pose; the image each step ends with is unused and compiled away)
+        body, state0 = imaging_step, state0._replace(frame=None)
     state, traj = _roll_out(loop, body, state0)
     if traj is not None:
         traj = dict(

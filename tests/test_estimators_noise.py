@@ -215,6 +215,39 @@ def test_checkpoint_changes_no_value_or_gradient(scene32):
     assert float(jnp.abs(g1).max()) > 0
 
 
+def _scan_carry_bytes(fn, *args) -> int:
+    """Bytes of the carry of the first ``lax.scan`` in ``fn``'s program."""
+
+    def scans(jaxpr):
+        for eqn in jaxpr.eqns:
+            if eqn.primitive.name == "scan":
+                yield eqn
+            for value in eqn.params.values():
+                for sub in value if isinstance(value, (tuple, list)) else (value,):
+                    inner = getattr(sub, "jaxpr", sub)
+                    if hasattr(inner, "eqns"):
+                        yield from scans(inner)
+
+    eqn = next(scans(jax.make_jaxpr(fn)(*args).jaxpr))
+    start = eqn.params["num_consts"]
+    carry = eqn.invars[start : start + eqn.params["num_carry"]]
+    return int(sum(np.prod(v.aval.shape) * v.aval.dtype.itemsize for v in carry))
+
+
+def test_checkpointed_scan_carries_no_image(scene32):
+    # the reverse pass keeps the carry of every step: with the checkpoint it is the pose and the
+    # loop's scalars, without it the step's image is carried too (N + E·S points)
+    trial = jax.tree.map(lambda x: x[0], _paper_trial())
+
+    def carry_bytes(checkpoint):
+        cfg = loop.Loop(horizon=loop.Horizon(max_steps=3), rollout=loop.Scan(checkpoint=checkpoint))
+        return _scan_carry_bytes(lambda t: loop.run_trial(KinematicPlant(), scene32, t, cfg), trial)
+
+    points = scene32.target.corners.shape[0] + scene32.target.edge_samples(8).reshape(-1, 3).shape[0]
+    assert carry_bytes(True) < 200
+    assert carry_bytes(False) >= carry_bytes(True) + points * 2 * 4
+
+
 def test_goal_image_out_of_view_ends_as_feature_lost():
     from jvs.outcomes import Outcome
 
