@@ -14,8 +14,8 @@ loop), (2) compiled with the compile option that turns the YNNPACK fusions off, 
 after :func:`jvs.xla.unroll_threefry`. Printed: compile times, trial-steps/s (medians over the
 rounds), and for each step the median per-round time ratio and how far the two programs' final
 errors are apart. ``--prepare`` times the per-trial preparation instead (``jvs.loop.prepare``
-vmapped over ``--batch`` trials: the goal image of the recipe's frames, the context, the law's
-and the stop rule's constants; what a queue's refill runs for 16 trials), in trials/s, and
+vmapped over ``--batch`` trials: the goal image (one draw of the mean of the recipe's
+frames), the context, the law's and the stop rule's constants; what a queue's refill runs for 16 trials), in trials/s, and
 compares the goal images; ``--prepare goal_image`` times the goal image alone
 (``jvs.loop.goal_measurement``).
 """

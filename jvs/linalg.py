@@ -95,9 +95,11 @@ def affine(points: jax.Array, m: jax.Array, t: jax.Array | None = None) -> jax.A
     coordinates: no dot. XLA's CPU backend runs a batched dot whose contraction is 2 or 3 long
     (the 3 × 3 projection of every image point) far below its elementwise rate; the
     multiply-adds fuse with what surrounds them, and a GPU's TF32 matmul precision cannot touch
-    them. Where ``points`` is a long elementwise chain that other ops read too (the noisy pixels),
-    XLA copies the chain into each fusion that reads it, and a dot is cheaper: the estimator
-    keeps its dots (BENCHMARKS.md, "Threefry unrolled, and the projection as multiply-adds").
+    them. Where ``points`` is a long elementwise chain that other ops read too (noisy pixels
+    computed in the same step), XLA copies the chain into each fusion that reads it and a dot
+    is cheaper; the loop therefore carries each step's image from the step before
+    (``jvs.loop.LoopState.frame``), and the estimator's conditioning uses this too (BENCHMARKS.md,
+    "The step's image taken the step before").
 
     Args:
       points: (..., d) points.

@@ -14,12 +14,12 @@ summation orders), which a closed loop amplifies; the float64 pinned outcomes of
 
 The same call compiles JAX's Threefry random-bit generator unrolled on the CPU
 (:func:`unroll_threefry`). JAX lowers it there as a loop of five iterations of four rounds, to
-compile faster, and every iteration copies the counters of the whole batch. A trial's goal
-image is 64 noisy frames in the hand-over recipe (1584 normal draws each at 32 samples per
-edge): unrolled, a queue's per-trial preparation of 16 trials is 1.4× faster, its goal image
-1.6–1.9×, and the closed loop's step runs as fast as before (BENCHMARKS.md, "Threefry unrolled, and the
-projection as multiply-adds").
-The bits are the same: the rounds are exact integer arithmetic, only their schedule changes.
+compile faster, and every iteration copies the counters of the whole batch. Measured while
+the hand-over recipe's goal image was drawn as 64 noisy frames (1584 normal draws each),
+unrolled, a queue's per-trial preparation of 16 trials was 1.4× faster and its goal image
+1.6–1.9×, and the closed loop's step ran as fast as before (BENCHMARKS.md, "Threefry unrolled,
+and the projection as multiply-adds"). The bits are the same: the rounds are exact integer
+arithmetic, only their schedule changes.
 
 To keep YNNPACK, name the flag in ``XLA_FLAGS`` yourself (any value); ``JVS_XLA_CPU_KERNELS=0``
 keeps both JAX's and XLA's defaults.
