@@ -3,13 +3,16 @@ queue that pays for the steps its trials take.
 
     python experiments/map_cost.py                       # the 10,000-calibration map (6 × 6 cells × 278)
     python experiments/map_cost.py --per-cell 8 --max-steps 100     # smoke
+    python experiments/map_cost.py --rollouts refill --workers 1 2   # one process against two, one per core
 
 The map is ``configs/sweep_noisy_focal_rtilde.yaml`` (focal scale × R̃ angle at σ = 0.5 px, the
 hand-over recipe of :mod:`jvs.recipes`, kinematic plant) with ``--per-cell`` trials per cell. It
 runs through :func:`jvs.sweep.sweep` twice in one process, on the same trials and the same block
 size: once with ``rollout=EarlyExit()`` (a block of ``--block`` trials ends once its slowest
-trial has) and once with ``rollout=Refill()`` (``--block`` slots over each chunk's queue). Each
-wall time includes compiling (a fresh jit for each rollout). Printed: wall, the steps the trials
+trial has) and once with ``rollout=Refill()`` (``--block`` slots over each chunk's queue), each
+in every worker count of ``--workers`` (:mod:`jvs.workers`: processes pinned one per core, each
+sweeping a strided share; their results are bitwise those of one process). Each wall time
+includes compiling (a fresh jit for each rollout, and each worker process compiles its own). Printed: wall, the steps the trials
 took (sum of ``steps``), the effective trial-steps/s (steps taken ÷ wall), and that the two runs
 agree in outcomes (shares; not bitwise: other compiled shapes).
 """
@@ -37,6 +40,7 @@ def main(argv=None) -> None:
     p.add_argument("--block", type=int, default=256, help="trials per block / slots of the queue")
     p.add_argument("--chunk", type=int, default=2048, help="trials per chunk (one queue per chunk)")
     p.add_argument("--rollouts", nargs="+", default=["early_exit", "refill"], choices=["early_exit", "refill"])
+    p.add_argument("--workers", nargs="+", type=int, default=[1], help="worker processes (one per core), each run")
     args = p.parse_args(argv)
 
     overrides = [f"sweep.grid.per_cell={args.per_cell}"]
@@ -52,25 +56,43 @@ def main(argv=None) -> None:
     print(f"{n} trials, ≤ {setup.loop.max_steps} steps, block {args.block}, chunk {args.chunk}; {machine()}")
     rows, results = [], {}
     for kind in args.rollouts:
-        rollout = loop.EarlyExit() if kind == "early_exit" else loop.Refill()
-        lp = dataclasses.replace(setup.loop, rollout=rollout)
-        t0 = time.perf_counter()
-        m = sweep.sweep(
-            setup.plant, setup.scene, trials, lp, chunk_size=args.chunk, block_size=args.block, progress=False
-        )
-        wall = time.perf_counter() - t0
-        taken = int(np.sum(m["steps"]))
-        results[kind] = m
-        within = float(np.mean((m["rot_err_deg"] <= 0.3) & (m["trans_err_mm"] <= 3.0) & (m["outcome"] == 0)))
-        rows.append(
-            [kind, f"{wall:.0f}", f"{taken:,}", f"{taken / wall:,.0f}", f"{np.median(m['steps']):.0f}", f"{within:.3f}"]
-        )
-        print(f"  {kind}: {wall:.1f} s", file=sys.stderr)
+        for workers in args.workers:
+            rollout = loop.EarlyExit() if kind == "early_exit" else loop.Refill()
+            lp = dataclasses.replace(setup.loop, rollout=rollout)
+            t0 = time.perf_counter()
+            m = sweep.sweep(
+                setup.plant,
+                setup.scene,
+                trials,
+                lp,
+                chunk_size=args.chunk,
+                block_size=args.block,
+                progress=False,
+                workers=workers,
+            )
+            wall = time.perf_counter() - t0
+            taken = int(np.sum(m["steps"]))
+            results[kind, workers] = m
+            ok = (m["rot_err_deg"] <= 0.3) & (m["trans_err_mm"] <= 3.0) & (m["outcome"] == 0)
+            within = float(np.mean(ok))
+            rows.append(
+                [
+                    kind,
+                    str(workers),
+                    f"{wall:.0f}",
+                    f"{taken:,}",
+                    f"{taken / wall:,.0f}",
+                    f"{np.median(m['steps']):.0f}",
+                    f"{within:.3f}",
+                ]
+            )
+            print(f"  {kind}, {workers} worker(s): {wall:.1f} s", file=sys.stderr)
     print()
     print(
         markdown_table(
             [
                 "rollout",
+                "workers",
                 "wall (s, compile included)",
                 "steps taken",
                 "trial-steps/s",
@@ -80,10 +102,14 @@ def main(argv=None) -> None:
             rows,
         )
     )
-    if len(results) == 2:
-        a, b = results.values()
-        same = float(np.mean((a["outcome"] == b["outcome"]) & (a["steps"] == b["steps"])))
-        print(f"\nsame outcome and step count in {same:.3f} of the trials")
+    first = next(iter(results.values()))
+    for (kind, workers), m in list(results.items())[1:]:
+        if kind == next(iter(results))[0]:
+            same = all(np.array_equal(first[k], m[k], equal_nan=True) for k in first)
+            print(f"\n{kind}, {workers} worker(s): bitwise the metrics of the first run: {same}")
+        else:
+            same = float(np.mean((first["outcome"] == m["outcome"]) & (first["steps"] == m["steps"])))
+            print(f"\n{kind}, {workers} worker(s): same outcome and step count in {same:.3f} of the trials")
 
 
 if __name__ == "__main__":

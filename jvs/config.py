@@ -251,12 +251,18 @@ class SweepConfig:
     seed: int = 0
     distribution: sampling.TrialDistribution = sampling.TrialDistribution()
     grid: GridConfig = GridConfig()
+    #: CPU processes, one per core (``auto``: one per core on the CPU backend, 1 on another):
+    #: :mod:`jvs.workers`; the results do not depend on it
+    workers: Any = 1
 
     def __post_init__(self):
         _require(self, "n_trials", self.n_trials >= 1, "≥ 1")
         _require(self, "chunk_size", self.chunk_size >= 1, "≥ 1")
         _require(self, "block_size", self.block_size >= 1, "≥ 1")
         _require(self, "seed", self.seed >= 0, "≥ 0")
+        w = self.workers
+        if w != "auto" and not (isinstance(w, int) and not isinstance(w, bool) and w >= 1):
+            fail("workers", f"must be a positive integer or auto, got {w!r}")
 
 
 @dataclasses.dataclass(frozen=True)

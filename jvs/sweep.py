@@ -38,6 +38,7 @@ from jax.sharding import Mesh, NamedSharding
 from jax.sharding import PartitionSpec as P
 
 from jvs import store
+from jvs import workers as workers_mod
 from jvs.loop import Loop, Refill, Scene, Trial
 from jvs.metrics import METRICS, queue_metrics, trial_metrics
 from jvs.plants.base import Plant
@@ -166,6 +167,7 @@ def sweep(
     on_chunk: Callable[[int, dict], None] | None = None,
     block_size: int = BLOCK_SIZE,
     on_resume: Callable[[int, int, int], None] | None = None,
+    workers: int | str = 1,
 ) -> dict[str, np.ndarray]:
     """Run every trial of a batch; in fixed-size blocks, sharded over devices, resumable.
 
@@ -187,6 +189,10 @@ def sweep(
         ``chunk_size`` and of the device count, and of N for N ≥ ``block_size`` × devices.
       on_resume: with ``out_dir``, called once as ``on_resume(k, n_chunks, trials_done)``
         before anything is compiled when k ≥ 1 chunks are already there.
+      workers: CPU processes, one per core, each sweeping a strided share of the trials
+        (:mod:`jvs.workers`; ``"auto"``: one per core on the CPU backend, 1 on another). The
+        results are bitwise those of one process; ``out_dir`` then holds one sweep folder per
+        share, and resuming needs the same count.
 
     Raises:
       ValueError: bad arguments, or ``out_dir`` holds another sweep; :class:`TooLarge` (a
@@ -209,6 +215,14 @@ def sweep(
     chunk_size = _positive_int(chunk_size, "chunk_size")
     block_size = _positive_int(block_size, "block_size")
     n = batch_size(trials)
+    count = workers_mod.resolve(workers, n, block_size)
+    if count > 1:
+        if devices is not None:
+            raise ValueError("devices: each of several workers sweeps on its own process's devices; pass None")
+        sizes = dict(chunk_size=chunk_size, block_size=block_size)
+        return workers_mod.sweep(
+            sweep, plant, scene, trials, cfg, count, out_dir, on_chunk, on_resume, progress, **sizes
+        )
     chunk_size = min(chunk_size, n)
     devices = tuple(jax.devices() if devices is None else devices)
     if not devices:

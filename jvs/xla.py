@@ -35,6 +35,8 @@ from collections.abc import MutableMapping
 FLAG = "--xla_cpu_experimental_ynn_fusion_type="
 #: jaxlib (major, minor) versions whose XLA knows the flag (XLA aborts on an unknown flag)
 KNOWN = ((0, 10), (0, 11))
+#: what this process has set (read by :func:`threefry_unrolled`)
+_STATE = {"threefry_unrolled": False}
 
 
 def use_xla_cpu_kernels(environ: MutableMapping[str, str] = os.environ) -> bool:
@@ -91,5 +93,11 @@ def unroll_threefry() -> bool:
         unrolled = getattr(module, "_threefry2x32_lowering_rule", None)
         if primitive is not None and unrolled is not None:
             mlir.register_lowering(primitive, unrolled, platform="cpu")
+            _STATE["threefry_unrolled"] = True
             return True
     return False
+
+
+def threefry_unrolled() -> bool:
+    """Whether :func:`unroll_threefry` registered its lowering in this process."""
+    return _STATE["threefry_unrolled"]

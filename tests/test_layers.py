@@ -30,6 +30,7 @@ LAYERS = [
             "stats",
             "sweep",
             "distributed",
+            "workers",
             "worst_case",
             "sensitivity",
             "design",

@@ -4,4 +4,5 @@ import sys
 
 from jvs.cli import main
 
-sys.exit(main())
+if __name__ == "__main__":  # not when a sweep worker process imports it (jvs.workers: spawn)
+    sys.exit(main())

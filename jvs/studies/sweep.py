@@ -164,7 +164,9 @@ class Progress:
         self.t0, self.time = time.monotonic(), time.monotonic
 
     def resumed(self, chunks: int, n_chunks: int, trials: int) -> None:
-        self.done = self.resumed_from = trials
+        """Once per resumed sweep folder (one per share of a sweep over workers)."""
+        self.done += trials
+        self.resumed_from += trials
         self.t0 = self.time()
         self.say(f"{self.label}resuming: {chunks} of {n_chunks} chunks done ({trials}/{self.total} trials)")
 
@@ -184,14 +186,30 @@ def run_sweep(
     With ``process = (p, P)``, P > 1 (:func:`jvs.distributed.initialize_from_env`), this process
     runs its block into ``out_dir/process_<p>``, waits for the other blocks and returns the
     merged metrics of all the trials (the same on every process)."""
-    from jvs import distributed, sweep
+    from jvs import distributed, sweep, workers
 
     index, count = process
     kwargs = dict(chunk_size=sw.chunk_size, block_size=sw.block_size, progress=bar, on_chunk=progress)
+    if count > 1 and sw.workers not in (1, "auto"):
+        raise cfgmod.ConfigError(
+            f"sweep.workers: {sw.workers} workers per process, but this sweep runs over {count} processes "
+            "(JVS_NUM_PROCESSES): one process per core is set by the scheduler then; use 1"
+        )
+    try:
+        workers.resolve(sw.workers)
+    except ValueError as e:
+        raise cfgmod.ConfigError(f"sweep.{e}") from None
     try:
         if count == 1:
             return sweep.sweep(
-                setup.plant, setup.scene, trials, setup.loop, out_dir=out_dir, on_resume=progress.resumed, **kwargs
+                setup.plant,
+                setup.scene,
+                trials,
+                setup.loop,
+                out_dir=out_dir,
+                on_resume=progress.resumed,
+                workers=sw.workers,
+                **kwargs,
             )
         distributed.run_share(setup.plant, setup.scene, trials, setup.loop, out_dir, index, count, **kwargs)
         progress.say(f"process {index} of {count}: block done; waiting for the other blocks")

@@ -1,0 +1,105 @@
+"""Tests of jvs.workers: a sweep over worker processes, one per core, is bitwise the sweep of one
+process (trials of different lengths and outcomes through the queue), resumes per share,
+and a worker's error reaches the caller."""
+
+from __future__ import annotations
+
+import json
+import os
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jvs import config as cfgmod
+from jvs import loop, sampling, sweep, workers
+from jvs.metrics import METRICS
+from jvs.plants.kinematic import KinematicPlant
+
+N, BLOCK = 20, 4
+CFG = loop.Loop(horizon=loop.Horizon(max_steps=120), rollout=loop.Refill())
+# converged, timed out and lost trials, ended at steps 17 … 120 (noise-free: the default loop's
+# stop rule holds only without noise; the noisy map's bitwise check is experiments/map_cost.py's)
+DIST = sampling.TrialDistribution(r_tilde_deg=(0.0, 150.0), start_rot_deg=(1.0, 10.0))
+
+pytestmark = pytest.mark.skipif(
+    not hasattr(os, "sched_setaffinity") or len(workers.cores()) < 2, reason="needs Linux and 2 cores"
+)
+
+
+@pytest.fixture(scope="module")
+def scene():
+    return loop.default_scene(dtype=jnp.float32)
+
+
+@pytest.fixture(scope="module")
+def trials(scene):
+    return sampling.sample(DIST, scene, N, seed=5)[0]
+
+
+@pytest.fixture(scope="module")
+def one_process(scene, trials):
+    return sweep.sweep(KinematicPlant(), scene, trials, CFG, block_size=BLOCK, progress=False)
+
+
+def _assert_same(a, b):
+    assert set(a) == set(b) == set(METRICS)
+    for k in METRICS:
+        np.testing.assert_array_equal(a[k], b[k], err_msg=k)
+
+
+def test_two_workers_give_the_one_process_sweep_bitwise(scene, trials, one_process):
+    codes, steps = one_process["outcome"], one_process["steps"]
+    # trials that end at different steps and in different ways, so that the queue's slots refill
+    assert len(np.unique(steps)) >= 5
+    assert {0, 1, 2} <= set(codes.tolist())
+    two = sweep.sweep(KinematicPlant(), scene, trials, CFG, block_size=BLOCK, progress=False, workers=2)
+    _assert_same(one_process, two)
+
+
+def test_shares_resume_from_their_folders(scene, trials, one_process, tmp_path):
+    chunks, resumed = [], []
+    kwargs = dict(block_size=BLOCK, chunk_size=5, progress=False, workers=2, out_dir=str(tmp_path))
+    first = sweep.sweep(
+        KinematicPlant(), scene, trials, CFG, on_chunk=lambda i, d: chunks.append(len(d["steps"])), **kwargs
+    )
+    _assert_same(one_process, first)
+    assert sorted(os.listdir(tmp_path)) == ["worker_0_of_2", "worker_1_of_2"]
+    assert sum(chunks) == N and len(chunks) == 4  # two chunks of 5 in each share of 10
+    chunks.clear()
+    again = sweep.sweep(
+        KinematicPlant(), scene, trials, CFG, on_chunk=lambda i, d: chunks.append(i),
+        on_resume=lambda *a: resumed.append(a), **kwargs,
+    )  # fmt: skip
+    _assert_same(one_process, again)
+    assert chunks == [] and sorted(resumed) == [(2, 2, 10), (2, 2, 10)]
+
+
+def test_a_workers_error_reaches_the_caller(scene, trials, tmp_path):
+    share = tmp_path / "worker_1_of_2"
+    share.mkdir()
+    (share / "manifest.json").write_text(json.dumps(dict(version=2, n=99, chunk_size=1, block_size=1, inputs_hash="x")))
+    with pytest.raises(ValueError, match="holds a different sweep"):
+        sweep.sweep(
+            KinematicPlant(), scene, trials, CFG, block_size=BLOCK, progress=False, workers=2, out_dir=str(tmp_path)
+        )
+
+
+def test_worker_counts():
+    assert workers.resolve("auto") == len(workers.cores())  # the CPU backend: one per core
+    assert workers.resolve(2) == 2
+    assert workers.resolve(2, n=10, block_size=8) == 1  # every share fills a block
+    assert workers.resolve(2, n=16, block_size=8) == 2
+    for bad in (0, -1, 1.5, True, "two"):
+        with pytest.raises(ValueError, match="workers must be a positive integer"):
+            workers.resolve(bad)
+    with pytest.raises(ValueError, match=f"workers: {len(workers.cores()) + 1} workers, but this process"):
+        workers.resolve(len(workers.cores()) + 1)
+    np.testing.assert_array_equal(workers.share(7, 1, 3), [1, 4])
+
+
+def test_config_field():
+    assert cfgmod.from_dict({"sweep": {"workers": "auto"}}).sweep.workers == "auto"
+    assert cfgmod.from_dict({}, ["sweep.workers=2"]).sweep.workers == 2
+    with pytest.raises(cfgmod.ConfigError, match="sweep.workers: must be a positive integer or auto, got 0"):
+        cfgmod.from_dict({"sweep": {"workers": 0}})
