@@ -168,7 +168,7 @@ class Progress:
         self.done += trials
         self.resumed_from += trials
         self.t0 = self.time()
-        self.say(f"{self.label}resuming: {chunks} of {n_chunks} chunks done ({trials}/{self.total} trials)")
+        self.say(f"{self.label}resuming: {chunks} of {n_chunks} chunks done ({self.done}/{self.total} trials)")
 
     def __call__(self, i: int, data: dict) -> None:
         self.done += len(data["outcome"])
