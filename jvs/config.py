@@ -251,7 +251,8 @@ class SweepConfig:
     seed: int = 0
     distribution: sampling.TrialDistribution = sampling.TrialDistribution()
     grid: GridConfig = GridConfig()
-    #: CPU processes, one per core (``auto``: one per core on the CPU backend, 1 on another):
+    #: CPU processes, one per core (``auto``: one per core on the CPU backend when the sweep
+    #: holds four blocks per core, else 1):
     #: :mod:`jvs.workers`; the results do not depend on it
     workers: Any = 1
 

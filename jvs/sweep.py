@@ -190,7 +190,8 @@ def sweep(
       on_resume: with ``out_dir``, called once as ``on_resume(k, n_chunks, trials_done)``
         before anything is compiled when k ≥ 1 chunks are already there.
       workers: CPU processes, one per core, each sweeping a strided share of the trials
-        (:mod:`jvs.workers`; ``"auto"``: one per core on the CPU backend, 1 on another). The
+        (:mod:`jvs.workers`; ``"auto"``: one per core on the CPU backend for a sweep of at least
+        four blocks per core, else 1, :func:`jvs.workers.resolve`). The
         results are bitwise those of one process; ``out_dir`` then holds one sweep folder per
         share, and resuming needs the same count.
 

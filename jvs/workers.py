@@ -54,16 +54,30 @@ def cores() -> list[int]:
     return sorted(os.sched_getaffinity(0))
 
 
+#: ``"auto"`` starts workers only for a sweep whose every share holds this many blocks: a smaller
+#: sweep is mostly compiling, which each worker does anew on its one core (the 864-trial noisy
+#: map of configs/sweep_noisy_focal_rtilde.yaml: 19 s in one process, 22 s in two workers, on
+#: the 2-core CPU on 2026-12-24)
+AUTO_MIN_BLOCKS = 4
+
+
 def resolve(workers, n: int | None = None, block_size: int | None = None) -> int:
-    """The worker count ``workers`` (a positive int, or ``"auto"``: one per core on the CPU
-    backend, 1 on any other) comes to; with ``n`` and ``block_size``, capped so that every share
-    holds at least ``block_size`` trials.
+    """The worker count ``workers`` comes to.
+
+    Args:
+      workers: a positive int, or ``"auto"``: one per core on the CPU backend if every share
+        would hold :data:`AUTO_MIN_BLOCKS` blocks of ``block_size`` trials, else 1 (1 on any
+        other backend).
+      n, block_size: the sweep's size and block; given, the count is capped so that every
+        share holds at least ``block_size`` trials.
 
     Raises:
       ValueError: ``workers`` is neither, more workers than cores, or several on a non-CPU backend.
     """
     if workers == "auto":
         count = len(cores()) if jax.default_backend() == "cpu" and hasattr(os, "sched_setaffinity") else 1
+        if n is not None and block_size is not None:
+            count = max(1, min(count, n // (AUTO_MIN_BLOCKS * block_size)))
     elif isinstance(workers, (int, np.integer)) and not isinstance(workers, bool) and workers >= 1:
         count = int(workers)
         if count > 1:

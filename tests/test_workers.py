@@ -87,6 +87,9 @@ def test_a_workers_error_reaches_the_caller(scene, trials, tmp_path):
 
 def test_worker_counts():
     assert workers.resolve("auto") == len(workers.cores())  # the CPU backend: one per core
+    blocks = workers.AUTO_MIN_BLOCKS * 8
+    assert workers.resolve("auto", n=2 * blocks, block_size=8) == 2  # a sweep large enough for two
+    assert workers.resolve("auto", n=2 * blocks - 1, block_size=8) == 1  # mostly compiling: one process
     assert workers.resolve(2) == 2
     assert workers.resolve(2, n=10, block_size=8) == 1  # every share fills a block
     assert workers.resolve(2, n=16, block_size=8) == 2
