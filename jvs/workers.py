@@ -36,7 +36,8 @@ import numpy as np
 
 from jvs import xla
 
-#: the JAX settings a worker takes from its parent (those that change what is computed)
+#: the JAX settings a worker takes from its parent: those that change what is computed, and the
+#: persistent compilation cache
 SETTINGS = (
     "jax_enable_x64",
     "jax_default_matmul_precision",
@@ -178,8 +179,9 @@ def sweep(
     from tqdm.auto import tqdm
 
     n = int(np.shape(jax.tree.leaves(trials)[0])[0])
+    # host arrays: unpickling a jax.Array would start the worker's backend before its settings
     host = jax.tree.map(np.asarray, trials)
-    plant, scene = jax.tree.map(np.asarray, plant), jax.tree.map(np.asarray, scene)
+    plant, scene = jax.tree.map(lambda x: np.asarray(x) if isinstance(x, jax.Array) else x, (plant, scene))
     context = multiprocessing.get_context("spawn")
     messages = context.Queue()
     settings, threefry, cpus = _settings(), xla.threefry_unrolled(), cores()
