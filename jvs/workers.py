@@ -27,7 +27,7 @@ device).
 from __future__ import annotations
 
 import os
-import queue
+import signal
 import traceback
 from collections.abc import Callable
 
@@ -48,6 +48,10 @@ SETTINGS = (
     "jax_persistent_cache_min_compile_time_secs",
     "jax_persistent_cache_min_entry_size_bytes",
 )
+
+
+#: seconds a worker has to end after an interrupt before it is terminated
+STOP_WAIT_S = 5.0
 
 
 def cores() -> list[int]:
@@ -117,8 +121,9 @@ def _settings() -> dict:
     return out
 
 
-def _run_share(messages, worker: int, settings: dict, threefry: bool, run, args: tuple, kwargs: dict) -> None:
-    """A worker process: apply the parent's settings, sweep the share, send the metrics."""
+def _run_share(pipe, settings: dict, threefry: bool, run, args: tuple, kwargs: dict) -> None:
+    """A worker process: apply the parent's settings, sweep the share, send the metrics down
+    ``pipe`` (the write end of a one-way pipe to the parent)."""
     try:
         for name, value in settings.items():
             jax.config.update(name, value)
@@ -126,18 +131,23 @@ def _run_share(messages, worker: int, settings: dict, threefry: bool, run, args:
             xla.unroll_threefry()
 
         def on_chunk(i, data):
-            messages.put(("chunk", worker, i, data))
+            pipe.send(("chunk", i, data))
 
         def on_resume(k, n_chunks, trials):
-            messages.put(("resume", worker, k, n_chunks, trials))
+            pipe.send(("resume", k, n_chunks, trials))
 
         metrics = run(*args, progress=False, on_chunk=on_chunk, on_resume=on_resume, **kwargs)
-        messages.put(("done", worker, metrics))
+        pipe.send(("done", metrics))
     except BaseException as e:  # noqa: BLE001 - every failure goes to the parent, which raises it
         try:
-            messages.put(("error", worker, e, traceback.format_exc()))
-        except Exception:  # an exception that does not pickle
-            messages.put(("error", worker, RuntimeError(str(e)), traceback.format_exc()))
+            pipe.send(("error", e, traceback.format_exc()))
+        except Exception:  # an exception that does not pickle, or a parent gone
+            try:
+                pipe.send(("error", RuntimeError(str(e)), traceback.format_exc()))
+            except Exception:
+                pass
+    finally:
+        pipe.close()
 
 
 def sweep(
@@ -175,6 +185,7 @@ def sweep(
       name → (N,) numpy array for every name of :data:`jvs.metrics.METRICS`, in trial order.
     """
     import multiprocessing
+    import multiprocessing.connection
 
     from tqdm.auto import tqdm
 
@@ -183,53 +194,63 @@ def sweep(
     host = jax.tree.map(np.asarray, trials)
     plant, scene = jax.tree.map(lambda x: np.asarray(x) if isinstance(x, jax.Array) else x, (plant, scene))
     context = multiprocessing.get_context("spawn")
-    messages = context.Queue()
     settings, threefry, cpus = _settings(), xla.threefry_unrolled(), cores()
-    procs = []
+    procs, pipes = [], {}  # pipes: the read end of each worker's pipe, to its index
     try:
         mask = os.sched_getaffinity(0)
         for w in range(workers):
             part = jax.tree.map(lambda leaf, w=w: leaf[share(n, w, workers)], host)
             sub = None if out_dir is None else share_dir(out_dir, w, workers)
-            args = (messages, w, settings, threefry, run, (plant, scene, part, cfg), dict(kwargs, out_dir=sub))
+            read, write = context.Pipe(duplex=False)
+            args = (write, settings, threefry, run, (plant, scene, part, cfg), dict(kwargs, out_dir=sub))
             proc = context.Process(target=_run_share, args=args, daemon=True)
             os.sched_setaffinity(0, {cpus[w % len(cpus)]})  # inherited by the process started now
             try:
                 proc.start()
             finally:
                 os.sched_setaffinity(0, mask)
+            write.close()  # the worker holds it now: the pipe ends when the worker does
             procs.append(proc)
+            pipes[read] = w
         results: dict[int, dict] = {}
         chunks = 0
         with tqdm(total=n, unit="trial", disable=not progress, desc=f"sweep[{cfg.estimator}]×{workers}") as bar:
             while len(results) < workers:
-                try:
-                    kind, w, *rest = messages.get(timeout=1.0)
-                except queue.Empty:
-                    dead = [w for w, p in enumerate(procs) if w not in results and not p.is_alive()]
-                    if dead:
-                        code = procs[dead[0]].exitcode
-                        raise RuntimeError(f"sweep worker {dead[0]} of {workers} ended with exit code {code}") from None
-                    continue
-                if kind == "chunk":
-                    bar.update(len(rest[1]["outcome"]))
-                    if on_chunk is not None:
-                        on_chunk(chunks, rest[1])
-                    chunks += 1
-                elif kind == "resume":
-                    bar.update(rest[2])
-                    if on_resume is not None:
-                        on_resume(*rest)
-                elif kind == "done":
-                    results[w] = rest[0]
-                else:
-                    error, trace = rest
-                    raise error from RuntimeError(f"in sweep worker {w} of {workers}:\n{trace}")
-    finally:
+                for conn in multiprocessing.connection.wait(list(pipes)):
+                    w = pipes[conn]
+                    try:
+                        kind, *rest = conn.recv()
+                    except EOFError:  # the worker ended without a result
+                        procs[w].join()
+                        code = procs[w].exitcode
+                        raise RuntimeError(f"sweep worker {w} of {workers} ended with exit code {code}") from None
+                    if kind == "chunk":
+                        bar.update(len(rest[1]["outcome"]))
+                        if on_chunk is not None:
+                            on_chunk(chunks, rest[1])
+                        chunks += 1
+                    elif kind == "resume":
+                        bar.update(rest[2])
+                        if on_resume is not None:
+                            on_resume(*rest)
+                    elif kind == "done":
+                        results[w] = rest[0]
+                        del pipes[conn]
+                        conn.close()
+                    else:
+                        error, trace = rest
+                        raise error from RuntimeError(f"in sweep worker {w} of {workers}:\n{trace}")
+    finally:  # an error or an interrupt: stop the workers that still run, as an interrupt would
         for proc in procs:
-            if proc.is_alive():
+            if proc.is_alive() and proc.pid is not None:
+                os.kill(proc.pid, signal.SIGINT)
+        for proc in procs:
+            proc.join(timeout=STOP_WAIT_S)
+            if proc.is_alive():  # inside a compiled call, which signals do not interrupt
                 proc.terminate()
-            proc.join()
+                proc.join()
+        for conn in pipes:
+            conn.close()
     out = {}
     for name in results[0]:
         merged = np.empty((n, *results[0][name].shape[1:]), results[0][name].dtype)
