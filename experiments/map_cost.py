@@ -13,8 +13,9 @@ trial has) and once with ``rollout=Refill()`` (``--block`` slots over each chunk
 in every worker count of ``--workers`` (:mod:`jvs.workers`: processes pinned one per core, each
 sweeping a strided share; their results are bitwise those of one process). Each wall time
 includes compiling (a fresh jit for each rollout, and each worker process compiles its own). Printed: wall, the steps the trials
-took (sum of ``steps``), the effective trial-steps/s (steps taken ÷ wall), and that the two runs
-agree in outcomes (shares; not bitwise: other compiled shapes).
+took (sum of ``steps``), the effective trial-steps/s (steps taken ÷ wall), and how each run
+agrees with the first: bitwise for another worker count of the same rollout, in outcomes and
+step counts for the other rollout (not bitwise: other compiled shapes).
 """
 
 from __future__ import annotations
@@ -56,9 +57,9 @@ def main(argv=None) -> None:
     print(f"{n} trials, ≤ {setup.loop.max_steps} steps, block {args.block}, chunk {args.chunk}; {machine()}")
     rows, results = [], {}
     for kind in args.rollouts:
+        rollout = loop.EarlyExit() if kind == "early_exit" else loop.Refill()
+        lp = dataclasses.replace(setup.loop, rollout=rollout)
         for workers in args.workers:
-            rollout = loop.EarlyExit() if kind == "early_exit" else loop.Refill()
-            lp = dataclasses.replace(setup.loop, rollout=rollout)
             t0 = time.perf_counter()
             m = sweep.sweep(
                 setup.plant,

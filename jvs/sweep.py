@@ -197,7 +197,8 @@ def sweep(
 
     Raises:
       ValueError: bad arguments, or ``out_dir`` holds another sweep; :class:`TooLarge` (a
-        ValueError) when one block would not fit in the memory free.
+        ValueError) when one block would not fit in the memory free. With workers, a worker's
+        exception is raised here, and RuntimeError when a worker ends without a result.
 
     Returns:
       name -> (N,) numpy array for every name of :data:`jvs.metrics.METRICS`, in trial order.
