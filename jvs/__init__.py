@@ -18,9 +18,8 @@ MOVED = {
     },
     **{m: f"control.{m}" for m in ("stability", "stopping", "dwell")},
     **{m: f"loop.{m}" for m in ("recipes", "handover")},
-    **{
-        m: f"batch.{m}" for m in ("metrics", "sampling", "store", "summary", "stats", "sweep", "distributed", "workers")
-    },
+    **{m: f"batch.{m}" for m in ("metrics", "sampling", "store", "summary", "stats", "sweep")},
+    **{m: "batch.execution" for m in ("distributed", "workers")},
     **{m: f"search.{m}" for m in ("worst_case", "sensitivity", "design", "optim")},
     **{m: f"app.{m}" for m in ("config", "factory", "plotting", "report", "calibfiles", "paper", "studies")},
     "certify": "app.studies.certify",

@@ -490,14 +490,12 @@ def test_mjcf_plant_section():
 
 
 def test_progress_estimates_the_time_left(made):
-    """Every stage's lines give its own estimate, and the certificate's overall count of rollouts
-    done of those planned its time left; the plan shrinks by the points the bisection skipped."""
+    """The certificate's one tracker counts rollouts done of those planned with the time left; the
+    plan shrinks by the points the bisection skipped."""
     import re
 
     overall = [x for x in PROGRESS if x.startswith("certificate: ")]
-    assert overall and all(
-        re.search(r"\d+/\d+ rollouts done \(\d+ s; about \d+ s left at this rate\)", x) for x in overall
-    )
+    assert overall and all(re.search(r"\d+/\d+ rollouts \(\d+ s; about \d+ s left\)", x) for x in overall)
     done, planned = map(int, re.search(r"(\d+)/(\d+)", overall[-1]).groups())
     assert done == planned  # the last line: nothing left
     new = sum(

@@ -14,7 +14,7 @@ import pytest
 import yaml
 
 from jvs import cli
-from jvs.batch import distributed
+from jvs.batch import execution as distributed
 
 #: a small sweep: 10 trials of at most 25 steps, the oracle estimator, chunks of 4
 SWEEP = {

@@ -243,7 +243,8 @@ _SHARDED = textwrap.dedent(
     import jax, jax.numpy as jnp, numpy as np
     assert len(jax.devices()) == 4, jax.devices()
     from jvs import loop
-    from jvs.batch import sampling, sweep as sw
+    from jvs.batch import execution, sampling, sweep as sw
+    from jvs.batch.metrics import METRICS
     from jvs.plants.kinematic import KinematicPlant
     scene = loop.default_scene(dtype=jnp.float32)
     dist = sampling.TrialDistribution(focal_scale_x=(0.7, 1.4), r_tilde_deg=(0.0, 120.0),
@@ -251,9 +252,9 @@ _SHARDED = textwrap.dedent(
     trials, _ = sampling.sample(dist, scene, 22, seed=5)
     cfg = loop.Loop(estimator="oracle", horizon=loop.Horizon(max_steps=40))
     many = sw.sweep(KinematicPlant(), scene, trials, cfg, chunk_size=10, block_size=3, progress=False)  # 4 x 3
-    one = sw.sweep(KinematicPlant(), scene, trials, cfg, chunk_size=10, block_size=3, progress=False,
-                   devices=jax.devices()[:1])
-    for k in sw.METRICS:
+    one = sw.sweep(KinematicPlant(), scene, trials, cfg, chunk_size=10, block_size=3,
+                   execution=execution.InProcess(tuple(jax.devices()[:1])))
+    for k in METRICS:
         np.testing.assert_array_equal(many[k], one[k], err_msg=k)
     print("SHARDED_OK", np.bincount(many["outcome"]).tolist())
     """
@@ -375,5 +376,5 @@ def test_results_do_not_depend_on_chunk_size_vanishing(scene):
     runs = [_sweep(KinematicPlant(), scene, trials, cfg, chunk_size=c, progress=False) for c in (3, 5, 13)]
     assert len(set(runs[0]["steps"].tolist())) > 1  # trials that stop at different steps
     for other in runs[1:]:
-        for k in sw.METRICS:
+        for k in metrics_mod.METRICS:
             np.testing.assert_array_equal(other[k], runs[0][k], err_msg=k)

@@ -1,6 +1,6 @@
-"""Tests of jvs.batch.workers: a sweep over worker processes, one per core, is bitwise the sweep of one
-process (trials of different lengths and outcomes through the queue), resumes per share,
-and a worker's error reaches the caller."""
+"""Tests of jvs.batch.execution.Workers: a sweep over worker processes, one per core, is bitwise the
+sweep of one process (trials of different lengths and outcomes through the queue), resumes per
+share, a worker's error reaches the caller, and the pool serves later sweeps."""
 
 from __future__ import annotations
 
@@ -13,8 +13,10 @@ import pytest
 
 from jvs import loop
 from jvs.app import config as cfgmod
-from jvs.batch import sampling, sweep, workers
+from jvs.batch import execution, sampling, sweep
+from jvs.batch import execution as workers
 from jvs.batch.metrics import METRICS
+from jvs.batch.progress import Progress
 from jvs.plants.kinematic import KinematicPlant
 
 N, BLOCK = 20, 4
@@ -54,13 +56,13 @@ def test_two_workers_give_the_one_process_sweep_bitwise(scene, trials, one_proce
     # trials that end at different steps and in different ways, so that the queue's slots refill
     assert len(np.unique(steps)) >= 5
     assert {0, 1, 2} <= set(codes.tolist())
-    two = sweep.sweep(KinematicPlant(), scene, trials, CFG, block_size=BLOCK, progress=False, workers=2)
+    two = sweep.sweep(KinematicPlant(), scene, trials, CFG, block_size=BLOCK, execution=workers.Workers(2))
     _assert_same(one_process, two)
 
 
 def test_shares_resume_from_their_folders(scene, trials, one_process, tmp_path):
-    chunks, resumed = [], []
-    kwargs = dict(block_size=BLOCK, chunk_size=5, progress=False, workers=2, out_dir=str(tmp_path))
+    chunks = []
+    kwargs = dict(block_size=BLOCK, chunk_size=5, execution=workers.Workers(2), out_dir=str(tmp_path))
     first = sweep.sweep(
         KinematicPlant(), scene, trials, CFG, on_chunk=lambda i, d: chunks.append(len(d["steps"])), **kwargs
     )
@@ -68,12 +70,16 @@ def test_shares_resume_from_their_folders(scene, trials, one_process, tmp_path):
     assert sorted(os.listdir(tmp_path)) == ["worker_0_of_2", "worker_1_of_2"]
     assert sum(chunks) == N and len(chunks) == 4  # two chunks of 5 in each share of 10
     chunks.clear()
+    lines = []
     again = sweep.sweep(
         KinematicPlant(), scene, trials, CFG, on_chunk=lambda i, d: chunks.append(i),
-        on_resume=lambda *a: resumed.append(a), **kwargs,
+        progress=Progress(N, lines.append), **kwargs,
     )  # fmt: skip
     _assert_same(one_process, again)
-    assert chunks == [] and sorted(resumed) == [(2, 2, 10), (2, 2, 10)]
+    assert chunks == [] and lines == [
+        "resuming: 2 of 2 chunks done (10/20 trials)",
+        "resuming: 2 of 2 chunks done (20/20 trials)",
+    ]
 
 
 def test_a_workers_error_reaches_the_caller(scene, trials, tmp_path):
@@ -82,8 +88,17 @@ def test_a_workers_error_reaches_the_caller(scene, trials, tmp_path):
     (share / "manifest.json").write_text(json.dumps(dict(version=2, n=99, chunk_size=1, block_size=1, inputs_hash="x")))
     with pytest.raises(ValueError, match="holds a different sweep"):
         sweep.sweep(
-            KinematicPlant(), scene, trials, CFG, block_size=BLOCK, progress=False, workers=2, out_dir=str(tmp_path)
+            KinematicPlant(), scene, trials, CFG, block_size=BLOCK, execution=workers.Workers(2), out_dir=str(tmp_path)
         )
+
+
+def test_the_pool_serves_later_sweeps(scene, trials, one_process):
+    """A second sweep runs on the workers the first one started (no new processes), bitwise."""
+    pool = execution._pool(2)
+    pids = [p.pid for p in pool.procs]
+    again = sweep.sweep(KinematicPlant(), scene, trials, CFG, block_size=BLOCK, execution=workers.Workers(2))
+    _assert_same(one_process, again)
+    assert [p.pid for p in execution._pool(2).procs] == pids
 
 
 def test_worker_counts():

@@ -334,7 +334,7 @@ class SweepConfig:
     grid: GridConfig = GridConfig()
     #: CPU processes, one per core (``auto``: one per core on the CPU backend when the sweep
     #: holds four blocks per core, else 1):
-    #: :mod:`jvs.batch.workers`; the results do not depend on it
+    #: :class:`jvs.batch.execution.Workers`; the results do not depend on it
     workers: Any = 1
 
     def __post_init__(self):

@@ -60,8 +60,12 @@ def result_metrics(scene: Scene, trial: Trial, cfg: Loop, r: loop.Result) -> dic
     return out
 
 
-def queue_metrics(plant: Plant, scene: Scene, trials: Trial, cfg: Loop, slots: int, n) -> dict[str, jax.Array]:
+def queue_metrics(
+    plant: Plant, scene: Scene, trials: Trial, cfg: Loop, slots: int, n, scene_per_trial: bool = False
+) -> dict[str, jax.Array]:
     """:func:`trial_metrics` of a batch (Q,) run as a queue (:func:`jvs.loop.run_queue`, ``cfg.rollout``
-    a :class:`jvs.loop.Refill`); only the first ``n`` trials run. Returns name -> (Q,)."""
-    r = loop.run_queue(plant, scene, trials, cfg, slots=slots, n=n)
-    return jax.vmap(result_metrics, in_axes=(None, 0, None, 0))(scene, trials, cfg, r)
+    a :class:`jvs.loop.Refill`); only the first ``n`` trials run; with ``scene_per_trial`` the
+    scene has the leading axis Q too. Returns name -> (Q,)."""
+    r = loop.run_queue(plant, scene, trials, cfg, slots=slots, n=n, scene_per_trial=scene_per_trial)
+    axes = (0 if scene_per_trial else None, 0, None, 0)
+    return jax.vmap(result_metrics, in_axes=axes)(scene, trials, cfg, r)

@@ -2,5 +2,5 @@
 
 from jvs.cli import entry
 
-if __name__ == "__main__":  # not when a sweep worker process imports it (jvs.batch.workers: spawn)
+if __name__ == "__main__":  # not when a sweep worker process imports it (jvs.batch.execution: spawn)
     entry()

@@ -1,7 +1,7 @@
 """``jvs sweep CONFIG``: a Monte Carlo sweep over calibration errors; an interrupted one resumes.
 
 With ``JVS_COORDINATOR``, ``JVS_NUM_PROCESSES`` and ``JVS_PROCESS_ID`` set, the same command on
-each of several processes (hosts) shares the sweep (:mod:`jvs.batch.distributed`); process 0 writes
+each of several processes (hosts) shares the sweep (:class:`jvs.batch.execution.Hosts`); process 0 writes
 the report."""
 
 from __future__ import annotations
@@ -13,7 +13,7 @@ import time
 from jvs.app import config as cfgmod
 from jvs.app import report
 from jvs.app.studies import sweep as study
-from jvs.batch import distributed
+from jvs.batch import execution
 from jvs.cli import common
 
 HELP = "Monte Carlo sweep over calibration errors"
@@ -21,9 +21,9 @@ add_arguments = common.config_args
 
 
 def run(args) -> int:
-    if args.force and distributed.requested_processes() > 1:
+    if args.force and execution.requested_processes() > 1:
         raise cfgmod.ConfigError("--force: several processes share one run folder; empty it first instead")
-    process = distributed.initialize_from_env()  # before any JAX work; (0, 1) on one process
+    process = execution.initialize_from_env()  # before any JAX work; (0, 1) on one process
     return execute(common.load(args, "sweep"), args.force, process)
 
 
@@ -34,7 +34,7 @@ def execute(cfg, force: bool = False, process: tuple[int, int] | None = None) ->
     from jvs import runtime
 
     if process is None:
-        process = distributed.initialize_from_env()
+        process = execution.initialize_from_env()
     setup = study.sweep_setup(cfg)  # before the folder is made: a refused sweep leaves nothing
     if process[0] == 0:
         out = common.start(cfg, "sweep", force)

@@ -9,8 +9,9 @@ from collections.abc import Callable
 from jvs import outcomes
 from jvs.app import config as cfgmod
 from jvs.app import factory, report
-from jvs.app.studies.sweep import Progress, check_size, check_workers, run_sweep, sweep_trials, trial_files
+from jvs.app.studies.sweep import check_size, check_workers, run_sweep, sweep_trials, trial_files
 from jvs.batch import stats
+from jvs.batch.progress import Progress
 
 #: the estimator each law is compared with when ``--estimators`` names none: the paper's law
 #: with the paper's vanishing-point estimator (docs/baselines.md); every other law that needs a
@@ -114,7 +115,11 @@ def compare_study(
         )
         os.makedirs(os.path.join(out_dir, law), exist_ok=True)
         chunks = os.path.join(out_dir, law, "chunks")
-        m = run_sweep(setup, trials, cfg.sweep, chunks, Progress(progress, n, f"{law}: "), bar)
+        tracker = Progress(n, progress, f"{law}: ", bar=bar)
+        try:
+            m = run_sweep(setup, trials, cfg.sweep, chunks, tracker)
+        finally:
+            tracker.close()
         files = trial_files(m, params, trials)
         arrays.update({os.path.join(law, k): v for k, v in files["arrays"].items()})
         tables.update({os.path.join(law, k): v for k, v in files["tables"].items()})

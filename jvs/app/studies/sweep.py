@@ -1,11 +1,10 @@
 """``jvs sweep``: a Monte Carlo sweep of a config's trials, resumable (:func:`sweep_study`), and
-what ``jvs compare`` and ``jvs reproduce`` share with it: the draws, the size check, the
-chunked run, the per-trial files."""
+what ``jvs compare`` and ``jvs reproduce`` share with it: the draws, the size check, the run on
+the one runner (:func:`run_sweep`), the per-trial files."""
 
 from __future__ import annotations
 
 import os
-import time
 from collections.abc import Callable
 
 import numpy as np
@@ -14,6 +13,7 @@ from jvs import outcomes
 from jvs.app import config as cfgmod
 from jvs.app import factory, report
 from jvs.batch import stats
+from jvs.batch.progress import Progress
 
 
 def sweep_trials(cfg: cfgmod.Config, setup: factory.Setup, n: int | None = None):
@@ -78,10 +78,10 @@ def sweep_setup(cfg: cfgmod.Config) -> factory.Setup:
 def check_workers(cfg: cfgmod.Config) -> None:
     """``sweep.workers`` checked against this host (cores, backend) before anything is compiled
     or written: :class:`jvs.app.config.ConfigError` naming the key."""
-    from jvs.batch import workers
+    from jvs.batch import execution
 
     try:
-        workers.resolve(cfg.sweep.workers)
+        execution.resolve(cfg.sweep.workers)
     except ValueError as e:
         raise cfgmod.ConfigError(f"sweep.{e}") from None
 
@@ -168,67 +168,36 @@ def outcome_rows(codes: np.ndarray, steps: np.ndarray) -> tuple[list[str], dict]
     return rows, split
 
 
-class Progress:
-    """``on_chunk`` and ``on_resume`` callbacks of a sweep: a line per chunk (to ``say``) with the
-    count of trials done (those of a resumed run's chunks included) and an ETA from this run's rate."""
-
-    def __init__(self, say: Callable[[str], None], total: int, label: str = ""):
-        self.say, self.total, self.label = say, total, label
-        self.done = self.resumed_from = 0
-        self.t0, self.time = time.monotonic(), time.monotonic
-
-    def resumed(self, chunks: int, n_chunks: int, trials: int) -> None:
-        """Once per resumed sweep folder (one per share of a sweep over workers)."""
-        self.done += trials
-        self.resumed_from += trials
-        self.t0 = self.time()
-        self.say(f"{self.label}resuming: {chunks} of {n_chunks} chunks done ({self.done}/{self.total} trials)")
-
-    def __call__(self, i: int, data: dict) -> None:
-        self.done += len(data["outcome"])
-        rate = (self.done - self.resumed_from) / max(self.time() - self.t0, 1e-9)
-        eta = (self.total - self.done) / rate if rate > 0 else float("nan")
-        self.say(f"{self.label}chunk {i}: {self.done}/{self.total} trials (ETA {eta:.0f} s)")
-
-
 def run_sweep(
-    setup: factory.Setup, trials, sw, out_dir: str, progress: Progress, bar: bool = False, process=(0, 1)
+    setup: factory.Setup,
+    trials,
+    sw,
+    out_dir: str,
+    progress: Progress,
+    process: tuple[int, int] = (0, 1),
 ) -> dict:
-    """:func:`jvs.batch.sweep.sweep` of a config's trials, chunks in ``out_dir`` (a rerun resumes);
-    its errors as :class:`jvs.app.config.ConfigError`, one line naming the key. Returns the metrics.
+    """:func:`jvs.batch.sweep.sweep` of a config's trials under the execution its ``sweep``
+    section and the process layout ask for (:func:`jvs.batch.execution.from_settings`), chunks in
+    ``out_dir`` (a rerun resumes); its errors as :class:`jvs.app.config.ConfigError`, one line
+    naming the key. Returns the metrics (of all the trials, on every process)."""
+    from jvs.batch import execution, sweep
 
-    With ``process = (p, P)``, P > 1 (:func:`jvs.batch.distributed.initialize_from_env`), this process
-    runs its block into ``out_dir/process_<p>``, waits for the other blocks and returns the
-    merged metrics of all the trials (the same on every process)."""
-    from jvs.batch import distributed, sweep, workers
-
-    index, count = process
-    kwargs = dict(chunk_size=sw.chunk_size, block_size=sw.block_size, progress=bar, on_chunk=progress)
-    if count > 1 and sw.workers not in (1, "auto"):
-        raise cfgmod.ConfigError(
-            f"sweep.workers: {sw.workers} workers per process, but this sweep runs over {count} processes "
-            "(JVS_NUM_PROCESSES): one process per core is set by the scheduler then; use 1"
-        )
     try:
-        workers.resolve(sw.workers)
+        how = execution.from_settings(sw.workers, process)
     except ValueError as e:
         raise cfgmod.ConfigError(f"sweep.{e}") from None
     try:
-        if count == 1:
-            return sweep.sweep(
-                setup.plant,
-                setup.scene,
-                trials,
-                setup.loop,
-                out_dir=out_dir,
-                on_resume=progress.resumed,
-                workers=sw.workers,
-                **kwargs,
-            )
-        distributed.run_share(setup.plant, setup.scene, trials, setup.loop, out_dir, index, count, **kwargs)
-        progress.say(f"process {index} of {count}: block done; waiting for the other blocks")
-        distributed.wait_for_blocks(out_dir, count)
-        return distributed.merge(out_dir, count)
+        return sweep.sweep(
+            setup.plant,
+            setup.scene,
+            trials,
+            setup.loop,
+            execution=how,
+            chunk_size=sw.chunk_size,
+            block_size=sw.block_size,
+            out_dir=out_dir,
+            progress=progress,
+        )
     except sweep.TooLarge as e:
         raise cfgmod.ConfigError(f"sweep.{e}") from None
     except (ValueError, TimeoutError) as e:  # e.g. resuming into a folder that holds a different sweep
@@ -286,7 +255,11 @@ def sweep_study(
         f"(compiling first; interrupt and rerun the same command to resume)…"
     )
     chunks = os.path.join(out_dir, "chunks")
-    metrics = run_sweep(setup, trials, sw, chunks, Progress(progress, n), bar, process)
+    tracker = Progress(n, progress, bar=bar)
+    try:
+        metrics = run_sweep(setup, trials, sw, chunks, tracker, process)
+    finally:
+        tracker.close()
     codes, steps = metrics["outcome"], metrics["steps"]
     table, split = outcome_rows(codes, steps)
     failed = (codes != outcomes.CONVERGED) & (codes != outcomes.TIMEOUT)  # a time-out is slow, not lost

@@ -1,14 +1,14 @@
-"""The draws of a certificate: one start per draw, the batched trials, the queued rollouts.
+"""The draws of a certificate: one start per draw, the batched trials, their run on the sweep runner.
 
-Every batch runs :func:`jvs.loop.run_queue` over the draws, each with its own true camera (the
-scene's intrinsics and lens are per draw), the controller believing the nominal calibration.
+Every batch runs on :func:`jvs.batch.sweep.sweep` as queues over the draws, each with its own
+true camera (the scene's intrinsics and lens are per draw), the controller believing the
+nominal calibration; a process per core on the CPU (:class:`jvs.batch.execution.Workers`).
 """
 
 from __future__ import annotations
 
 import dataclasses
 import functools
-import time
 
 import jax
 import jax.numpy as jnp
@@ -113,51 +113,39 @@ def make_trials(study: Study, draws: calibfiles.Draws, starts: Starts, gains, dt
     )
 
 
-#: draws per queue, in multiples of the slots (``block_size``): a queue's last trials run with
-#: slots idle, so a longer queue wastes less
+#: draws per queue (a sweep chunk), in multiples of the slots (``block_size``): a queue's last
+#: trials run with slots idle, so a longer queue wastes less
 QUEUE_BLOCKS = 8
 
 
-@functools.partial(jax.jit, static_argnames=("cfg", "slots"))
-def _rollout(plant, scene, true, trials, n, cfg, slots: int):
-    """The first ``n`` draws of a queue, each with its own true camera (``true``: (Q, 3, 3)
-    intrinsics ``a`` and the lens, :func:`true_cameras`), run as a queue over ``slots`` slots
-    (:func:`jvs.loop.run_queue`)."""
-    from jvs import loop
-
-    q = true["a"].shape[0]
-    scenes = jax.tree.map(lambda x: jnp.broadcast_to(x, (q, *jnp.shape(x))), scene)
-    scenes = dataclasses.replace(scenes, camera=dataclasses.replace(scenes.camera, **true))
-    return loop.run_queue(plant, scenes, trials, cfg, slots=slots, n=n, scene_per_trial=True)
-
-
-def _take(x, idx):
-    return x[idx]
-
-
-def run_draws(plant, scene, true, trials, cfg, block: int, progress, label: str) -> dict:
-    """Every draw (its true camera ``true``, :func:`true_cameras`), as queues of
-    ``QUEUE_BLOCKS × block`` draws (the last one padded, its padding never run) over ``block`` slots."""
+def draw_scenes(scene, true):
+    """(n,) scenes: ``scene`` with each draw's true camera (``true``, :func:`true_cameras`)."""
     n = true["a"].shape[0]
-    q = min(QUEUE_BLOCKS * block, n)
-    out: dict[str, list] = {k: [] for k in ("outcome", "steps", "rot_err_deg", "trans_err_mm")}
-    t0 = time.perf_counter()
-    for start in range(0, n, q):
-        stop = min(start + q, n)
-        idx = np.minimum(np.arange(start, start + q), stop - 1)
-        sel = functools.partial(_take, idx=jnp.asarray(idx))
-        res = _rollout(
-            plant, scene, jax.tree.map(sel, true), jax.tree.map(sel, trials), stop - start, cfg=cfg, slots=block
-        )
-        for k in out:
-            out[k].append(np.asarray(getattr(res, k))[: stop - start])
-        if progress is not None:
-            el = time.perf_counter() - t0
-            progress(
-                f"{label}: {stop}/{n} draws ({el:.0f} s"
-                + (f", ETA {el / stop * (n - stop):.0f} s)" if stop < n else ")")
-            )
-    return {k: np.concatenate(v) for k, v in out.items()}
+    scenes = jax.tree.map(lambda x: jnp.broadcast_to(x, (n, *jnp.shape(x))), scene)
+    return dataclasses.replace(scenes, camera=dataclasses.replace(scenes.camera, **true))
+
+
+def run_draws(plant, scene, true, trials, cfg, block: int, progress=None, workers="auto") -> dict:
+    """Every draw, each with its own true camera (``true``, :func:`true_cameras`), on the one
+    sweep runner (:func:`jvs.batch.sweep.sweep`): queues of ``QUEUE_BLOCKS × block`` draws over
+    ``block`` slots, under ``workers`` (:class:`jvs.batch.execution.Workers`). ``progress``: a
+    :class:`jvs.batch.progress.Progress` told of each queue. Returns the (n,) ``outcome``,
+    ``steps``, ``rot_err_deg`` and ``trans_err_mm``."""
+    from jvs.batch import execution, sweep
+
+    n = true["a"].shape[0]
+    m = sweep.sweep(
+        plant,
+        draw_scenes(scene, true),
+        trials,
+        cfg,
+        execution=execution.Workers(workers),
+        chunk_size=min(QUEUE_BLOCKS * block, n),
+        block_size=block,
+        progress=progress,
+        per_trial_scene=True,
+    )
+    return {k: m[k] for k in ("outcome", "steps", "rot_err_deg", "trans_err_mm")}
 
 
 @jax.jit

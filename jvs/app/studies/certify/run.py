@@ -5,7 +5,6 @@ from __future__ import annotations
 import dataclasses
 import math
 import os
-import time
 from collections.abc import Callable
 
 import jax
@@ -29,7 +28,8 @@ from jvs.app.studies.certify.page import draw_figures, draws_table, figure_file,
 from jvs.app.studies.certify.required import bisect, groups_of, stated_sigmas
 from jvs.app.studies.certify.schema import GROUPS, TARGET_SHARE, Study, StudyError, study_dict
 from jvs.app.studies.certify.worst import search_worst
-from jvs.batch import stats
+from jvs.batch import execution, stats
+from jvs.batch.progress import Progress
 
 # --------------------------------------------------------------------------- statistics
 
@@ -142,22 +142,6 @@ def verdict_of(summary: dict, study: Study) -> tuple[str, str | None]:
     )
 
 
-class _Clock:
-    """The certificate's progress over all its stages: rollouts done of those planned, and the
-    time left at the rate so far (compilation included; the worst-case search comes after)."""
-
-    def __init__(self, planned: int, say: Callable[[str], None]):
-        self.planned, self.done, self.t0, self.say = planned, 0, time.perf_counter(), say
-
-    def add(self, n: int) -> None:
-        self.done += n
-        el = time.perf_counter() - self.t0
-        left = el / self.done * max(self.planned - self.done, 0)
-        self.say(
-            f"certificate: {self.done}/{self.planned} rollouts done ({el:.0f} s; about {left:.0f} s left at this rate)"
-        )
-
-
 def _keep(arrays: dict, prefix: str, res: dict) -> dict:
     """Put the per-draw results ``res`` into ``arrays`` as ``prefix.outcome`` …; returns ``res``."""
     for k, v in res.items():
@@ -208,6 +192,10 @@ def certify(study: Study, progress: Callable[[str], None] | None = None, command
     if dtype == jnp.float64 and not jax.config.jax_enable_x64:
         raise StudyError("study.dtype: float64 needs jax_enable_x64")
     say = progress or (lambda msg: None)
+    try:
+        execution.resolve(s.workers)
+    except ValueError as e:
+        raise StudyError(f"study.{e}") from None
     target = calibfiles.target_from_spec(study.target, "target", dtype=dtype)
     planar = is_planar(target)
     n_corners = int(target.corners.shape[0])
@@ -289,7 +277,7 @@ def certify(study: Study, progress: Callable[[str], None] | None = None, command
     planned = len(laws) * (s.draws + m * sum(sc != 1.0 for sc in s.scales))
     if rq.laws == "best" and laws:
         planned += mr * ((mr < s.draws) + (1 + len(groups_of(study))) * rq.points)
-    clock = _Clock(planned, say)
+    clock = Progress(planned, say, "certificate: ", unit="rollout")
 
     def run_scaled(name: str, group: str | None, sc: float, n: int, label: str) -> dict:
         """The first ``n`` standard normals with ``group``'s σ (None: every σ) × ``sc``, each from a
@@ -297,9 +285,10 @@ def certify(study: Study, progress: Callable[[str], None] | None = None, command
         ll, setup = laws[name], setups[name]
         d_s = group_draws(study, z[:n], group, sc)
         tr = make_trials(study, d_s, draw_starts(study, setup.scene, d_s, dtype), setup.gains, dtype)
-        out = run_draws(setup.plant, setup.scene, true_cameras(study, d_s, dtype), tr, ll.loop, block, say, label)
-        clock.add(n)
-        return out
+        say(f"{label}: {n} draws")
+        return run_draws(
+            setup.plant, setup.scene, true_cameras(study, d_s, dtype), tr, ll.loop, block, clock, s.workers
+        )
 
     for name, ll in laws.items():
         cfg, setup = setup_law(study, ll, dtype)
@@ -319,8 +308,9 @@ def certify(study: Study, progress: Callable[[str], None] | None = None, command
         say(
             f"{name} ({ll.law}): {s.draws} draws of ≤ {ll.loop.max_steps} steps on the {study.plant.kind} plant (compiling first)"
         )
-        res = run_draws(setup.plant, setup.scene, true_cameras(study, draws, dtype), trials, ll.loop, block, say, name)
-        clock.add(s.draws)
+        res = run_draws(
+            setup.plant, setup.scene, true_cameras(study, draws, dtype), trials, ll.loop, block, clock, s.workers
+        )
         results[name] = res
         for k, v in res.items():
             arrays[f"{name}.{k}"] = v
@@ -394,14 +384,14 @@ def certify(study: Study, progress: Callable[[str], None] | None = None, command
                         best, group, sc, mr, f"{best}: required calibration, {GROUPS.get(tag, 'every σ')} × {sc:.3g}"
                     )
                 except ValueError as e:  # no pinhole camera at this scale (a focal length ≤ 0): it fails
-                    clock.planned -= mr
+                    clock.total -= mr
                     return dict(share(0, mr), invalid=str(e))
                 _keep(arrays, f"{best}.required.{tag}_{sc:.6g}", res_g)
                 return law_stats(study, res_g, s.dt)["within_tolerance"]
 
             known = {**(sweep if group is None else {}), 1.0: one}
             found = bisect(evaluate, known, rq.points, rq.resolution, rq.range)
-            clock.planned -= (rq.points - found["new_points"]) * mr  # the points the bisection did not need
+            clock.total -= (rq.points - found["new_points"]) * mr  # the points the bisection did not need
             found["stated_sigma"] = stated_sigmas(study, group)
             if group is None:
                 req["overall"] = found
@@ -410,7 +400,7 @@ def certify(study: Study, progress: Callable[[str], None] | None = None, command
         # improve first the group that tolerates the least scaling
         req["order"] = sorted(req["groups"], key=lambda g: req["groups"][g]["low"] or 0.0)
         summary["required"] = req
-        clock.add(0)  # the plan as run: nothing left
+        clock.advance(0, "done: ")  # the plan as run: nothing left
     summary["inputs"] = inputs_of(study)
     figures = draw_figures(summary, arrays, study) if study.output.figures else {}
     md = markdown(summary, study, figures, command)

@@ -147,7 +147,10 @@ class StudySection:
       scale_draws: draws per scale other than 1 (the first ones of the scale-1 draws' standard
         normals, each with the first of its start candidates its own true camera sees the target
         from); scale 1 is the main run, every draw.
-      block_size: draws per compiled call (fixed shape; the last block is padded).
+      block_size: draws stepped together (the queue's slots, the one compiled shape).
+      workers: processes that run the draws, one per CPU core (a positive integer, or ``auto``:
+        one per core on the CPU backend for enough draws, :func:`jvs.batch.execution.resolve`);
+        the results do not depend on it.
       dtype: float32 or float64.
     """
 
@@ -165,6 +168,7 @@ class StudySection:
     scales: tuple = (0.5, 1.0, 2.0, 4.0, 8.0)
     scale_draws: int = 1000
     block_size: int = 256
+    workers: Any = "auto"
     dtype: str = "float32"
 
     def __post_init__(self):
@@ -200,6 +204,9 @@ class StudySection:
         if not (isinstance(s, (list, tuple)) and s and all(_num(x) and x > 0 for x in s)):
             _fail("study.scales", f"must be a list of numbers > 0, got {s!r}")
         object.__setattr__(self, "scales", tuple(sorted(float(x) for x in s)))
+        w = self.workers
+        if w != "auto" and (isinstance(w, bool) or not isinstance(w, int) or w < 1):
+            _fail("study.workers", f"must be a positive integer or auto, got {w!r}")
         if self.dtype not in ("float32", "float64"):
             _fail("study.dtype", f"must be float32 or float64, got {self.dtype!r}")
 
