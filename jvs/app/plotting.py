@@ -14,6 +14,12 @@ the ``jvs`` command picks Agg itself, and nothing here calls ``matplotlib.use``.
 * :func:`compare_figure`: ``jvs compare``, outcomes, steps and final errors per law.
 * :func:`worst_case_figures`: ``jvs worst-case``, objective against Adam iteration per start.
 * :func:`image_frames`: rendered frames of an image-mode run.
+
+Each writer of PNGs draws with a function that returns the figures instead, open and unsaved
+(:func:`heatmap_figure`, :func:`margin_figure`, and ``draw_*``: :func:`draw_run`,
+:func:`draw_compare`, :func:`draw_reproduce`, :func:`draw_worst_case`, :func:`draw_sensitivity`,
+:func:`draw_sensitivity_grid`, :func:`draw_design`, :func:`draw_image_frames`); close them with
+``plt.close``.
 """
 
 from __future__ import annotations
@@ -227,6 +233,11 @@ def compare_figure(metrics_by_law: dict, estimators: dict, path: str) -> str:
     Returns:
       ``path``.
     """
+    return _save(draw_compare(metrics_by_law, estimators), path)
+
+
+def draw_compare(metrics_by_law: dict, estimators: dict):
+    """The figure of :func:`compare_figure` (not closed, not saved); same arguments but ``path``."""
     laws = list(metrics_by_law)
     names = [f"{law}\n({estimators.get(law) or 'no estimator'})" for law in laws]
     y = np.arange(len(laws))
@@ -266,7 +277,7 @@ def compare_figure(metrics_by_law: dict, estimators: dict, path: str) -> str:
         ax.set_xlabel(label)
         ax.grid(alpha=0.3, axis="x")
     fig.suptitle("The same trials for every law")
-    return _save(fig, path)
+    return fig
 
 
 # --------------------------------------------------------------------------- one run (jvs run / jvs plot)
@@ -310,15 +321,15 @@ def _log_y(ax):
     ax.yaxis.set_minor_formatter(_PlainLogFormatter(labelOnlyBase=False, minor_thresholds=(2, 0.5)))
 
 
-def _message_figure(path: str, title: str, message: str) -> str:
+def _message_figure(title: str, message: str):
     fig, ax = plt.subplots(figsize=(6.4, 3.2))
     ax.set_axis_off()
     ax.set_title(title)
     ax.text(0.5, 0.5, message, ha="center", va="center", fontsize=12, transform=ax.transAxes, wrap=True)
-    return _save(fig, path)
+    return fig
 
 
-def _features(traj, n, image_size, path):
+def _features(traj, n, image_size):
     w, h = image_size
     goal = np.asarray(traj["goal_corners"], np.float64)
     fig, ax = plt.subplots(figsize=(8.0, 4.6))
@@ -351,7 +362,7 @@ def _features(traj, n, image_size, path):
     if hidden:
         ax.text(1.01, 0.0, f"{hidden} point-steps behind\nthe camera: not drawn", transform=ax.transAxes, fontsize=8)
     fig.tight_layout()
-    return _save(fig, path)
+    return fig
 
 
 def run_figures(
@@ -385,11 +396,25 @@ def run_figures(
       path, equal axis scales). A trial with no active step writes all five, each saying so.
     """
     os.makedirs(out_dir, exist_ok=True)
+    figures = draw_run(traj, dt, log_scale, stop_d_px=stop_d_px, image_size=image_size)
+    return [_save(fig, os.path.join(out_dir, name)) for name, fig in figures.items()]
+
+
+def draw_run(
+    traj: dict,
+    dt: float,
+    log_scale: bool = True,
+    *,
+    stop_d_px: float | None = None,
+    image_size: tuple[int, int] = (640, 480),
+) -> dict:
+    """The figures of :func:`run_figures` (not closed, not saved): ``{file name: Figure}`` in
+    the order written; same arguments but ``out_dir``."""
     active = np.asarray(traj["active"], bool)
     n = int(active.sum())
     t = np.arange(n) * dt
     sel = lambda k: np.asarray(traj[k], np.float64)[:n]  # noqa: E731
-    paths = [_features(traj, n, image_size, os.path.join(out_dir, "features.png"))]
+    figures = {"features.png": _features(traj, n, image_size)}
     if n == 0:
         msg = "no step ran: the trial ended at step 0\n(e.g. unreachable start or features not visible)"
         for name, title in (
@@ -398,8 +423,8 @@ def run_figures(
             ("lyapunov.png", "Lyapunov function (eq 12)"),
             ("path3d.png", "Tool path"),
         ):
-            paths.append(_message_figure(os.path.join(out_dir, name), title, msg))
-        return paths
+            figures[name] = _message_figure(title, msg)
+        return figures
 
     rot_err = _rotation_angle_deg(sel("tool_rot"), np.asarray(traj["goal_tool_rot"], np.float64))
     theta = np.rad2deg(sel("theta_est"))
@@ -426,7 +451,7 @@ def run_figures(
     axes[2].set_xlabel("time (s)")
     axes[0].set_title("Errors at the tool and image error d(T)")
     fig.tight_layout()
-    paths.append(_save(fig, os.path.join(out_dir, "errors.png")))
+    figures["errors.png"] = fig
 
     twist = sel("twist")
     fig, axes = plt.subplots(2, 1, figsize=(6.4, 5.0), sharex=True)
@@ -439,7 +464,7 @@ def run_figures(
         ax.legend(ncol=3, fontsize=8)
         ax.grid(alpha=0.3)
     fig.tight_layout()
-    paths.append(_save(fig, os.path.join(out_dir, "velocities.png")))
+    figures["velocities.png"] = fig
 
     lyap = sel("lyapunov")
     fig, ax = plt.subplots(figsize=(6.4, 3.6))
@@ -449,7 +474,7 @@ def run_figures(
     ax.set(xlabel="time (s)", ylabel="L(R, T) (eq 12)", title="Lyapunov function (eq 12)")
     ax.grid(alpha=0.3)
     fig.tight_layout()
-    paths.append(_save(fig, os.path.join(out_dir, "lyapunov.png")))
+    figures["lyapunov.png"] = fig
 
     p = 1e3 * sel("tool_trans")
     g = 1e3 * np.asarray(traj["goal_tool_trans"], np.float64)
@@ -470,8 +495,8 @@ def run_figures(
     ax.set_title("Tool path (world frame, equal axis scales)")
     ax.legend(fontsize=8, loc="upper left")
     fig.subplots_adjust(left=0.02, right=0.9, bottom=0.04, top=0.93)
-    paths.append(_save(fig, os.path.join(out_dir, "path3d.png")))
-    return paths
+    figures["path3d.png"] = fig
+    return figures
 
 
 # --------------------------------------------------------------------------- jvs reproduce
@@ -554,6 +579,12 @@ def reproduce_figures(rows: Sequence, out_dir: str) -> list[str]:
       Every set's rotation panel has the same x scale, and so has every translation panel, so
       the sets compare by eye.
     """
+    return [_save(fig, os.path.join(out_dir, name)) for name, fig in draw_reproduce(rows).items()]
+
+
+def draw_reproduce(rows: Sequence) -> dict:
+    """The figures of :func:`reproduce_figures` (not closed, not saved): ``{file name: Figure}``;
+    same arguments but ``out_dir``."""
     drawn = [(i, ts, arrays) for i, (ts, arrays) in enumerate(rows, start=1) if arrays is not None]
     scales = {
         key: _hist_scale(
@@ -562,7 +593,7 @@ def reproduce_figures(rows: Sequence, out_dir: str) -> list[str]:
         )
         for j, key in enumerate(("rot_err_deg", "trans_err_mm"))
     }
-    paths = []
+    figures = {}
     for i, ts, arrays in drawn:
         ok = None
         if "outcome" in arrays:
@@ -590,8 +621,8 @@ def reproduce_figures(rows: Sequence, out_dir: str) -> list[str]:
         )
         n = np.asarray(arrays["rot_err_deg"]).size
         fig.suptitle(f"Set {ts.name}: final errors of {n} simulated trials vs the paper's {ts.n_trials}")
-        paths.append(_save(fig, os.path.join(out_dir, f"set{i}_errors.png")))
-    return paths
+        figures[f"set{i}_errors.png"] = fig
+    return figures
 
 
 # --------------------------------------------------------------------------- jvs worst-case
@@ -610,6 +641,11 @@ def worst_case_figures(history, out_dir: str, objective: str = "final_error") ->
     Returns:
       ``[out_dir/objective.png]``.
     """
+    return [_save(draw_worst_case(history, objective), os.path.join(out_dir, "objective.png"))]
+
+
+def draw_worst_case(history, objective: str = "final_error"):
+    """The figure of :func:`worst_case_figures` (not closed, not saved); same arguments but ``out_dir``."""
     h = np.asarray(history, np.float64)
     if h.ndim == 1:
         h = h[:, None]
@@ -635,7 +671,7 @@ def worst_case_figures(history, out_dir: str, objective: str = "final_error") ->
     nonfinite = int((~np.isfinite(h)).sum())
     if nonfinite:
         ax.text(0.01, 0.01, f"{nonfinite} non-finite values not drawn", transform=ax.transAxes, fontsize=8)
-    return [_save(fig, os.path.join(out_dir, "objective.png"))]
+    return fig
 
 
 def sensitivity_figure(per_param: dict, objective: str, path: str) -> str:
@@ -648,6 +684,11 @@ def sensitivity_figure(per_param: dict, objective: str, path: str) -> str:
       objective: its name (title).
       path: the PNG.
     """
+    return _save(draw_sensitivity(per_param, objective), path)
+
+
+def draw_sensitivity(per_param: dict, objective: str):
+    """The figure of :func:`sensitivity_figure` (not closed, not saved); same arguments but ``path``."""
     names = list(per_param)
     h = np.array([per_param[k]["box_half_width"] for k in names])
     first = np.array([per_param[k]["grad"] for k in names]) * h
@@ -663,7 +704,7 @@ def sensitivity_figure(per_param: dict, objective: str, path: str) -> str:
     ax.set_title(f"Sensitivity of {objective}")
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3, axis="x")
-    return _save(fig, path)
+    return fig
 
 
 def sensitivity_grid_figure(xs, ys, maps: dict, names, i: int, j: int, objective: str, path: str) -> str:
@@ -674,6 +715,11 @@ def sensitivity_grid_figure(xs, ys, maps: dict, names, i: int, j: int, objective
       maps: value (P, P), grad and curvature (P, P, 10), indexed [x, y].
       objective: its name; path: the PNG.
     """
+    return _save(draw_sensitivity_grid(xs, ys, maps, names, i, j, objective), path)
+
+
+def draw_sensitivity_grid(xs, ys, maps: dict, names, i: int, j: int, objective: str):
+    """The figure of :func:`sensitivity_grid_figure` (not closed, not saved); same arguments but ``path``."""
     fig, axes = plt.subplots(1, 3, figsize=(13.0, 4.0), layout="constrained")
     panels = (
         (maps["value"], objective),
@@ -688,7 +734,7 @@ def sensitivity_grid_figure(xs, ys, maps: dict, names, i: int, j: int, objective
         ax.set_xlabel(names[0])
         ax.set_ylabel(names[1])
         ax.set_title(title, fontsize=9)
-    return _save(fig, path)
+    return fig
 
 
 def _gain_axis(ax, which: str, values) -> None:
@@ -718,6 +764,11 @@ def design_figure(history, log_gains, objective: str, path: str) -> str:
       history: (I,) CVaR of each iterate (0: the initial gains); log_gains: (I, 2) log (k_ω, k_v).
       objective: its name; path: the PNG.
     """
+    return _save(draw_design(history, log_gains, objective), path)
+
+
+def draw_design(history, log_gains, objective: str):
+    """The figure of :func:`design_figure` (not closed, not saved); same arguments but ``path``."""
     h, lg = np.asarray(history), np.asarray(log_gains)
     fig, (a1, a2) = plt.subplots(1, 2, figsize=(10.0, 3.8), layout="constrained")
     a1.plot(np.arange(len(h)), h, ".-")
@@ -734,7 +785,7 @@ def design_figure(history, log_gains, objective: str, path: str) -> str:
     a2.set_ylabel("k_v (m/s per px)")
     a2.legend(fontsize=8)
     a2.grid(alpha=0.3)
-    return _save(fig, path)
+    return fig
 
 
 # --------------------------------------------------------------------------- image mode
@@ -751,6 +802,14 @@ def image_frames(frames: list[tuple[np.ndarray, np.ndarray, str]], path: str) ->
     Returns:
       ``path``.
     """
+    fig = draw_image_frames(frames)
+    fig.savefig(path, dpi=_DPI)
+    plt.close(fig)
+    return path
+
+
+def draw_image_frames(frames: list[tuple[np.ndarray, np.ndarray, str]]):
+    """The figure of :func:`image_frames` (not closed, not saved); same arguments but ``path``."""
     fig, axes = plt.subplots(1, len(frames), figsize=(4.2 * len(frames), 3.4), squeeze=False)
     for ax, (image, corners, title) in zip(axes[0], frames):
         h, w = image.shape
@@ -763,6 +822,4 @@ def image_frames(frames: list[tuple[np.ndarray, np.ndarray, str]], path: str) ->
         ax.set_ylabel("v (px)")
     axes[0][0].legend(loc="lower left", fontsize=8)
     fig.tight_layout()
-    fig.savefig(path, dpi=_DPI)
-    plt.close(fig)
-    return path
+    return fig
