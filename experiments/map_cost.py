@@ -10,7 +10,7 @@ hand-over recipe of :mod:`jvs.loop.recipes`, kinematic plant) with ``--per-cell`
 runs through :func:`jvs.batch.sweep.sweep` twice in one process, on the same trials and the same block
 size: once with ``rollout=EarlyExit()`` (a block of ``--block`` trials ends once its slowest
 trial has) and once with ``rollout=Refill()`` (``--block`` slots over each chunk's queue), each
-in every worker count of ``--workers`` (:mod:`jvs.batch.workers`: processes pinned one per core, each
+in every worker count of ``--workers`` (:class:`jvs.batch.execution.Workers`: processes pinned one per core, each
 sweeping a strided share; their results are bitwise those of one process). Each wall time
 includes compiling (a fresh jit for each rollout, and each worker process compiles its own). Printed: wall, the steps the trials
 took (sum of ``steps``), the effective trial-steps/s (steps taken ÷ wall), and how each run
@@ -31,7 +31,7 @@ from common import machine, markdown_table, parser
 from jvs import loop
 from jvs.app import config as cfgmod
 from jvs.app import factory
-from jvs.batch import sampling, sweep
+from jvs.batch import execution, sampling, sweep
 
 CONFIG = os.path.join(os.path.dirname(__file__), "..", "configs", "sweep_noisy_focal_rtilde.yaml")
 
@@ -70,8 +70,7 @@ def main(argv=None) -> None:
                 lp,
                 chunk_size=args.chunk,
                 block_size=args.block,
-                progress=False,
-                workers=workers,
+                execution=execution.Workers(workers),
             )
             wall = time.perf_counter() - t0
             taken = int(np.sum(m["steps"]))

@@ -222,7 +222,7 @@ def sweep_study(
       setup: :func:`sweep_setup` of ``cfg`` (None: built here).
       bar: a progress bar on stderr as well.
       process: ``(p, P)``: this process's index and the process count
-        (:func:`jvs.batch.distributed.initialize_from_env`); with P > 1 every process runs its block of
+        (:func:`jvs.batch.execution.initialize_from_env`); with P > 1 every process runs its block of
         the trials and returns the report of all of them, and only process 0 writes the folder's
         identity (the caller writes the report on process 0 alone).
 

@@ -36,8 +36,9 @@ def draw_figures(summary: dict, arrays: dict, study: Study) -> dict:
         rows = summary["laws"][name]["scales"]
         x = [r["scale"] for r in rows]
         y = [r["share"] for r in rows]
-        lo = [r["share"] - r["wilson_low"] for r in rows]
-        hi = [r["wilson_high"] - r["share"] for r in rows]
+        # a Wilson bound rounds a hair past a share of 0 or 1: clipped, never a negative bar
+        lo = [max(r["share"] - r["wilson_low"], 0.0) for r in rows]
+        hi = [max(r["wilson_high"] - r["share"], 0.0) for r in rows]
         ax.errorbar(x, y, yerr=[lo, hi], marker="o", capsize=3, label=name)
     ax.axhline(TARGET_SHARE, color="k", lw=0.8, ls="--", label=f"{100 * TARGET_SHARE:.0f} %")
     ax.set_xscale("log", base=2)
