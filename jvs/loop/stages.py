@@ -248,31 +248,27 @@ def _prepare(scene: Scene, trial: Trial, loop: Loop) -> Prepared:
     )
 
 
-def _lyapunov(scene: Scene, prep: Prepared, tool: lie.Pose, gamma: float) -> jax.Array:
-    """Eq 12 at the true camera of a tool pose (a metric: reads the truth)."""
-    return stability.lyapunov(scene.goal_camera.inverse().compose(tool.compose(prep.mount)), gamma)
+# --------------------------------------------------------------------------- the step's stages
+# Each stage is a function of one trial; :func:`step` calls them in order. Frames: ``tool`` is the
+# tool pose in the world, ``tool ∘ prep.mount`` the true camera in the world (eq 11); twists are
+# body twists (ω, v) of the tool.
 
 
-def _estimate(loop: Loop, trial: Trial, ctx, meas, frame, key, state: LoopState):
-    """The estimate the law reads (smoothed where a smoother is on) and the smoother's next state."""
-    law, estimator = control.LAWS[loop.law], epipolar.ESTIMATORS[loop.estimator]
-    if not law.needs_estimate:  # a law that needs no pose estimate (IBVS) runs none
-        return control.no_estimate(ctx.a_est.dtype), state.smoother
-    with jax.named_scope("estimate"):
-        est = estimator.estimate(ctx, meas, key)
-    if loop.smoother is None or estimator.reads_truth:
-        return est, state.smoother
-    with jax.named_scope("smooth"):
-        return loop.smoother.update(state.smoother, est, state.twist, loop.dt, ctx, frame)
+def first_of(cases, otherwise) -> jax.Array:
+    """The value of the first ``(condition, value)`` of ``cases`` whose () bool condition holds,
+    else ``otherwise``: nested ``jnp.where``, the first case outermost (values broadcast as there)."""
+    out: Any = otherwise
+    for condition, value in reversed(cases):
+        out = jnp.where(condition, value, out)
+    return out
 
 
-def _outcome(valid, est_ok, twist_ok, converged) -> jax.Array:
-    """() int32 code of this step's image and decision, −1 while the trial goes on."""
-    return jnp.where(
-        ~valid,
-        Outcome.FEATURE_LOST,
-        jnp.where(~est_ok | ~twist_ok, Outcome.DEGENERATE, jnp.where(converged, Outcome.CONVERGED, -1)),
-    )
+def where_tree(condition, if_true, if_false):
+    """``if_true`` where the () bool ``condition`` holds, else ``if_false``, leaf by leaf of two
+    pytrees of one structure; two Nones (a state that is off) give None."""
+    if if_true is None and if_false is None:
+        return None
+    return jax.tree.map(lambda a, b: jnp.where(condition, a, b), if_true, if_false)
 
 
 def _step_keys(prep: Prepared, i) -> tuple[jax.Array, jax.Array]:
@@ -292,100 +288,247 @@ def measure(plant: Plant, scene: Scene, trial: Trial, loop: Loop, prep: Prepared
         return undistorted(trial, raw)
 
 
-def step(plant: Plant, scene: Scene, trial: Trial, loop: Loop, prep: Prepared, state: LoopState, i):
-    """One control period: measure → endgame → estimate → smooth → law → stop → plant → outcome.
+def _frame(state: LoopState) -> cam.Measurement:
+    """The step's image, taken at the end of the step before (:func:`measure`): corners (N, 2)
+    and edge samples (E, S, 2) in the pixels the controller reads."""
+    if state.frame is None:
+        raise ValueError("state.frame is None: start the rollout from jvs.loop.initial_state")
+    return state.frame
 
-    The measurement is ``state.frame``; the step ends by taking the next step's
-    (:func:`measure` at the new pose, with the key of step ``i + 1``).
+
+def _context(scene: Scene, trial: Trial, loop: Loop, prep: Prepared, cam_pose: lie.Pose) -> epipolar.Context:
+    """The step's :class:`jvs.vision.epipolar.Context`: the trial's (``prep.ctx``), with the true
+    pose of the camera ``cam_pose`` (world frame) relative to the goal camera in ``ctx.truth``
+    only where the estimator or the law reads the truth (analysis only)."""
+    if not _reads_truth(loop, trial.gains):
+        return prep.ctx
+    relative = scene.goal_camera.inverse().compose(cam_pose)
+    noise = jnp.asarray(loop.oracle_noise, prep.samples.dtype)
+    return dataclasses.replace(prep.ctx, truth=epipolar.Truth(relative, scene.camera.a, noise))
+
+
+class Focus(NamedTuple):
+    """What a step estimates and judges: the endgame's choice, or this frame without one.
+
+    Attributes:
+      meas: the :class:`jvs.geometry.camera.Measurement` estimated: the frame, or on a look's
+        last frame the look's mean.
+      thresholds: the stop rule's :class:`jvs.control.stopping.StopThresholds` for ``meas``
+        (a look's level's on a look's last frame, else a single frame's).
+      looking: () bool, the endgame has started (the per-frame rule no longer counts).
+      selection: the endgame's :class:`jvs.control.dwell.Selection`; None without an endgame.
+    """
+
+    meas: cam.Measurement
+    thresholds: stopping.StopThresholds
+    looking: jax.Array
+    selection: Any = None
+
+
+def _focus(loop: Loop, prep: Prepared, state: LoopState, frame: cam.Measurement) -> Focus:
+    """The endgame's choice of what is estimated (a look's mean on its last frame) and with which
+    thresholds; the frame itself and the single-frame thresholds without an endgame."""
+    if loop.endgame is None:
+        return Focus(frame, prep.thresholds, jnp.array(False))
+    with jax.named_scope("endgame"):
+        sel = loop.endgame.select(state.endgame, frame)
+        level_thr = jax.tree.map(lambda x: x[sel.level], prep.look_thresholds)
+        return Focus(sel.meas, where_tree(sel.evaluating, level_thr, prep.thresholds), sel.looking, sel)
+
+
+def _estimate(loop: Loop, ctx: epipolar.Context, meas: cam.Measurement, frame: cam.Measurement, key, state: LoopState):
+    """``(est, smoother)``: the :class:`jvs.vision.epipolar.Estimate` the law reads for ``meas``
+    (smoothed where a smoother is on; the smoother also reads this step's ``frame``) and the
+    smoother's next state; a law that needs no pose estimate gets :func:`jvs.control.laws.no_estimate`."""
+    law, estimator = control.LAWS[loop.law], epipolar.ESTIMATORS[loop.estimator]
+    if not law.needs_estimate:  # a law that needs no pose estimate (IBVS) runs none
+        return control.no_estimate(ctx.a_est.dtype), state.smoother
+    with jax.named_scope("estimate"):
+        est = estimator.estimate(ctx, meas, key)
+    if loop.smoother is None or estimator.reads_truth:
+        return est, state.smoother
+    with jax.named_scope("smooth"):
+        return loop.smoother.update(state.smoother, est, state.twist, loop.dt, ctx, frame)
+
+
+def _command(
+    loop: Loop, trial: Trial, ctx: epipolar.Context, meas: cam.Measurement, est
+) -> tuple[jax.Array, jax.Array]:
+    """``(twist, ok)``: the law's (6,) body twist (ω, v) of the tool for ``meas`` and ``est``
+    (eqs 9–10 for the paper's law), zero where it is not finite, and () bool whether it was."""
+    with jax.named_scope("control"):
+        twist = control.LAWS[loop.law].command(trial.gains, ctx, meas, est)
+    ok = jnp.all(jnp.isfinite(twist))
+    return jnp.where(ok, twist, jnp.zeros_like(twist)), ok
+
+
+def _outcome(valid, est_ok, twist_ok, converged) -> jax.Array:
+    """() int32 code of this step's image and decision, −1 while the trial goes on."""
+    return first_of(
+        ((~valid, Outcome.FEATURE_LOST), (~est_ok | ~twist_ok, Outcome.DEGENERATE), (converged, Outcome.CONVERGED)),
+        -1,
+    )
+
+
+class Decision(NamedTuple):
+    """What a step decides before the plant moves (the stop rule, the endgame, the outcome).
+
+    Attributes:
+      twist: (6,) the body twist (ω, v) commanded to the tool: the law's (zero where not
+        finite), or the endgame's (zero while looking, the held one while moving).
+      residual: () the stop rule's residual (px; the trial's ``d_final``).
+      held: () int32 consecutive steps the per-frame rule has held.
+      look: the endgame's next state; None without an endgame.
+      code: () int32 :class:`jvs.outcomes.Outcome` of this step's image and decision, −1 while
+        the trial goes on.
+      stops_now: () bool, the trial ends at this step, before the plant moves.
+      moving: () bool, the trial was running and goes on: the plant moves.
+    """
+
+    twist: jax.Array
+    residual: jax.Array
+    held: jax.Array
+    look: Any
+    code: jax.Array
+    stops_now: jax.Array
+    moving: jax.Array
+
+
+def _decide(loop: Loop, state: LoopState, frame: cam.Measurement, focus: Focus, ctx, est, twist, twist_ok) -> Decision:
+    """The stop rule on ``focus`` (held ``hold`` steps: converged), the endgame's decision (the
+    per-frame rule starts it; only a look's mean stops), and the step's outcome code."""
+    rule = stop_rule(loop)
+    with jax.named_scope("stop"):
+        holds, residual = rule.check(focus.thresholds, ctx, focus.meas, est)
+    held = jnp.where(holds & ~focus.looking, state.held + 1, 0).astype(jnp.int32)
+    converged, est_ok, look = held >= rule.hold, est.ok, None
+    if loop.endgame is not None:
+        t_target = est.t_target if control.LAWS[loop.law].needs_estimate else None
+        with jax.named_scope("endgame"):
+            twist, converged, look, acted_on = loop.endgame.decide(
+                state.endgame, focus.selection, est.d, t_target, twist, holds, converged
+            )
+        # a look's frames that are not acted on cannot end the trial
+        est_ok, twist_ok = est_ok | ~acted_on, twist_ok | ~acted_on
+    with jax.named_scope("outcome"):
+        code = _outcome(frame.valid, est_ok, twist_ok, converged)
+        stops_now = ~state.done & (code >= 0)
+        return Decision(twist, residual, held, look, code, stops_now, ~state.done & ~stops_now)
+
+
+class Motion(NamedTuple):
+    """The plant after one control period.
+
+    Attributes:
+      plant: the plant's state.
+      tool: the tool pose in the world.
+      code: () int32 :class:`jvs.outcomes.Outcome` the plant ends the trial with (a non-finite
+        pose, the plant's fault), −1 for none.
+    """
+
+    plant: Any
+    tool: lie.Pose
+    code: jax.Array
+
+
+def _plant_step(plant: Plant, plant_state, twist: jax.Array, dt: float) -> Motion:
+    """The plant holding the (6,) body twist ``twist`` (ω, v) of the tool for ``dt`` seconds."""
+    with jax.named_scope("plant"):
+        new = plant.step(plant_state, twist, dt)
+        tool = plant.tool_pose(new)
+        fault = plant.fault(new)
+    finite = jnp.all(jnp.isfinite(tool.rot)) & jnp.all(jnp.isfinite(tool.trans))
+    return Motion(new, tool, first_of(((~finite, Outcome.NONFINITE), (fault > 0, fault)), -1))
+
+
+def _lyapunov(scene: Scene, prep: Prepared, tool: lie.Pose, gamma: float) -> jax.Array:
+    """Eq 12 at the true camera of a tool pose (a metric: reads the truth)."""
+    return stability.lyapunov(scene.goal_camera.inverse().compose(tool.compose(prep.mount)), gamma)
+
+
+def _lyapunov_rate(scene: Scene, loop: Loop, prep: Prepared, tool: lie.Pose, new_tool: lie.Pose):
+    """``(L, rate)``: eq 12 at the true camera of ``tool`` and its discrete rate (per s) over the
+    step to ``new_tool`` (tool poses in the world; a metric: reads the truth)."""
+    with jax.named_scope("metrics"):
+        now = _lyapunov(scene, prep, tool, loop.gamma)
+        return now, (_lyapunov(scene, prep, new_tool, loop.gamma) - now) / loop.dt
+
+
+def _advance(state: LoopState, decision: Decision, motion: Motion, smoother, tracked, rate) -> LoopState:
+    """The carry of the next step, without its image: the plant's move kept where the trial goes
+    on and the plant did not fault, the outcome of the step that ends the trial, and every state
+    (residual, twist, smoother, endgame, the tracker's prediction ``tracked`` (N, 2) or None) kept
+    as it was once the trial is done."""
+    with jax.named_scope("outcome"):
+        done = state.done
+        faults_now = decision.moving & (motion.code >= 0)
+        keep = decision.moving & ~faults_now
+        return LoopState(
+            plant=where_tree(keep, motion.plant, state.plant),
+            done=done | decision.stops_now | faults_now,
+            outcome=first_of(((decision.stops_now, decision.code), (faults_now, motion.code)), state.outcome),
+            steps=state.steps + decision.moving.astype(jnp.int32),
+            lyap_rate_max=jnp.where(keep, jnp.maximum(state.lyap_rate_max, rate), state.lyap_rate_max),
+            lyap_rate_min=jnp.where(keep, jnp.minimum(state.lyap_rate_min, rate), state.lyap_rate_min),
+            d_last=where_tree(done, state.d_last, decision.residual),
+            twist=where_tree(done, state.twist, decision.twist),
+            held=decision.held,
+            smoother=where_tree(done, state.smoother, smoother),
+            endgame=where_tree(done, state.endgame, decision.look),
+            last_corners=where_tree(done, state.last_corners, tracked),
+        )
+
+
+def _record(loop: Loop, state: LoopState, frame, tool: lie.Pose, est, decision: Decision, lyapunov) -> dict:
+    """The per-step arrays of ``loop.save.trajectory``: the tool pose at the step's start (world),
+    the corners read (N, 2), d (the stop rule's residual), θ̂, the commanded twist (6,), eq 12,
+    whether the trial was running, and the endgame's phase and level."""
+    out = dict(
+        tool_rot=tool.rot,
+        tool_trans=tool.trans,
+        corners=frame.corners,
+        d=decision.residual,
+        theta_est=est.theta,
+        twist=decision.twist,
+        lyapunov=lyapunov,
+        active=~state.done,
+    )
+    if loop.endgame is not None:
+        out.update(look_phase=state.endgame.phase, look_level=state.endgame.level)
+    return out
+
+
+def step(plant: Plant, scene: Scene, trial: Trial, loop: Loop, prep: Prepared, state: LoopState, i):
+    """One control period of one trial: observe → endgame → estimate → smooth → law → stop →
+    plant → outcome.
+
+    The step reads ``state.frame``, the image taken at the end of the step before, and ends by
+    taking the next step's (:func:`measure` at the new pose, with the key of step ``i + 1``).
+
+    Args:
+      plant, scene, trial, loop, prep: as for :func:`jvs.loop.run_trial` (``prep``:
+        :func:`prepare`'s).
+      state: the carry (:class:`LoopState`, from :func:`initial_state` or the step before).
+      i: () int32 the step's index (its PRNG keys).
 
     Returns:
       ``(state, out)``: the next :class:`LoopState` and the per-step dict of
       ``loop.save.trajectory`` (None without).
     """
-    law, rule, endgame = control.LAWS[loop.law], stop_rule(loop), loop.endgame
+    frame = _frame(state)  # observe: the image taken at the end of the step before
     tool = plant.tool_pose(state.plant)
-    cam_pose = tool.compose(prep.mount)
-    frame, k_est = state.frame, _step_keys(prep, i)[1]  # measure (taken at the end of the step before)
-    if frame is None:
-        raise ValueError("state.frame is None: start the rollout from jvs.loop.initial_state")
-    ctx = prep.ctx
-    if _reads_truth(loop, trial.gains):  # analysis only: handed the true relative pose
-        relative = scene.goal_camera.inverse().compose(cam_pose)
-        noise = jnp.asarray(loop.oracle_noise, prep.samples.dtype)
-        ctx = dataclasses.replace(ctx, truth=epipolar.Truth(relative, scene.camera.a, noise))
-    # endgame: what is estimated (a look's mean on its last frame) and with which thresholds
-    meas, thresholds, looking = frame, prep.thresholds, jnp.array(False)
-    if endgame is not None:
-        sel = endgame.select(state.endgame, frame)
-        meas, looking = sel.meas, sel.looking
-        level_thr = jax.tree.map(lambda x: x[sel.level], prep.look_thresholds)
-        thresholds = jax.tree.map(lambda a, b: jnp.where(sel.evaluating, a, b), level_thr, prep.thresholds)
-    est, smoother = _estimate(loop, trial, ctx, meas, frame, k_est, state)  # estimate, smooth
-    with jax.named_scope("control"):  # law
-        twist = law.command(trial.gains, ctx, meas, est)
-    twist_ok = jnp.all(jnp.isfinite(twist))
-    twist = jnp.where(twist_ok, twist, jnp.zeros_like(twist))
-    with jax.named_scope("stop"):  # stop
-        holds, residual = rule.check(thresholds, ctx, meas, est)
-    held = jnp.where(holds & ~looking, state.held + 1, 0).astype(jnp.int32)
-    converged, est_ok, look = held >= rule.hold, est.ok, None
-    if endgame is not None:  # the per-frame rule starts the endgame; only a look's mean stops
-        t_target = est.t_target if law.needs_estimate else None
-        twist, converged, look, acted_on = endgame.decide(state.endgame, sel, est.d, t_target, twist, holds, converged)
-        est_ok, twist_ok = est_ok | ~acted_on, twist_ok | ~acted_on
-    code = _outcome(frame.valid, est_ok, twist_ok, converged)
-    done = state.done
-    stops_now = ~done & (code >= 0)
-    moving = ~done & ~stops_now
-
-    with jax.named_scope("plant"):  # plant
-        new_plant = plant.step(state.plant, twist, loop.dt)
-        new_tool = plant.tool_pose(new_plant)
-        fault = plant.fault(new_plant)
-    finite = jnp.all(jnp.isfinite(new_tool.rot)) & jnp.all(jnp.isfinite(new_tool.trans))
-    late_code = jnp.where(~finite, Outcome.NONFINITE, jnp.where(fault > 0, fault, -1))
-    faults_now = moving & (late_code >= 0)  # outcome
-
-    lyap_now = _lyapunov(scene, prep, tool, loop.gamma)
-    rate = (_lyapunov(scene, prep, new_tool, loop.gamma) - lyap_now) / loop.dt
-    keep = moving & ~faults_now
-
-    def unless_done(new, old):
-        return None if new is None else jax.tree.map(lambda n, o: jnp.where(done, o, n), new, old)
-
-    new_state = LoopState(
-        plant=jax.tree.map(lambda n, o: jnp.where(keep, n, o), new_plant, state.plant),
-        done=done | stops_now | faults_now,
-        outcome=jnp.where(stops_now, code, jnp.where(faults_now, late_code, state.outcome)),
-        steps=state.steps + moving.astype(jnp.int32),
-        lyap_rate_max=jnp.where(keep, jnp.maximum(state.lyap_rate_max, rate), state.lyap_rate_max),
-        lyap_rate_min=jnp.where(keep, jnp.minimum(state.lyap_rate_min, rate), state.lyap_rate_min),
-        d_last=jnp.where(done, state.d_last, residual),
-        twist=jnp.where(done, state.twist, twist),
-        held=held,
-        smoother=unless_done(smoother, state.smoother),
-        endgame=unless_done(look, state.endgame),
-        last_corners=unless_done(
-            None if state.last_corners is None else tracker_prediction(trial, frame), state.last_corners
-        ),
-    )
-    # the next step's image, at the pose it starts from
+    ctx = _context(scene, trial, loop, prep, tool.compose(prep.mount))
+    focus = _focus(loop, prep, state, frame)  # endgame: what is estimated
+    est, smoother = _estimate(loop, ctx, focus.meas, frame, _step_keys(prep, i)[1], state)  # estimate, smooth
+    twist, twist_ok = _command(loop, trial, ctx, focus.meas, est)  # law
+    decision = _decide(loop, state, frame, focus, ctx, est, twist, twist_ok)  # stop, endgame, outcome
+    motion = _plant_step(plant, state.plant, decision.twist, loop.dt)  # plant
+    lyapunov, rate = _lyapunov_rate(scene, loop, prep, tool, motion.tool)  # metric (eq 12, the truth)
+    tracked = None if state.last_corners is None else tracker_prediction(trial, frame)  # image mode
+    new_state = _advance(state, decision, motion, smoother, tracked, rate)  # outcome, carry
+    # observe: the next step's image, at the pose it starts from
     new_state = new_state._replace(frame=measure(plant, scene, trial, loop, prep, new_state, i + 1))
-    out = None
-    if loop.save.trajectory:
-        out = dict(
-            tool_rot=tool.rot,
-            tool_trans=tool.trans,
-            corners=frame.corners,
-            d=residual,
-            theta_est=est.theta,
-            twist=twist,
-            lyapunov=lyap_now,
-            active=~done,
-        )
-        if endgame is not None:
-            out.update(look_phase=state.endgame.phase, look_level=state.endgame.level)
-    return new_state, out
+    return new_state, _record(loop, state, frame, tool, est, decision, lyapunov) if loop.save.trajectory else None
 
 
 def initial_state(plant: Plant, scene: Scene, trial: Trial, loop: Loop, prep: Prepared) -> LoopState:
