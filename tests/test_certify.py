@@ -515,3 +515,20 @@ def test_sigma_margin_passes_over_points_too_small_to_certify():
     assert run.sigma_margin([0.5, 1.0, 2.0], lows) is None  # counted as failures without their sizes
     fail = run.share(985, 1000)["wilson_low"]
     assert run.sigma_margin([1.0, 2.0, 4.0], [lows[1], fail, lows[1]], [1000] * 3) == 1.0  # the first failure ends it
+
+
+def test_workers_and_block_size_keys():
+    """``study.workers`` and ``study.block_size`` take a positive integer or ``auto``; ``auto``
+    slots are :data:`AUTO_BLOCK` of the backend (256 on the CPU), capped by nothing else."""
+    from jvs.app.studies.certify import schema
+
+    for key, bad in (("workers", 0), ("workers", "two"), ("block_size", 0), ("block_size", True)):
+        data = dict(STUDY, study=dict(STUDY["study"], **{key: bad}))
+        with pytest.raises(
+            certify.StudyError,
+            match=f"study.{key}: must be a positive integer or auto|study.{key}: must be an integer ≥ 1 or auto",
+        ):
+            certify.study_from_dict(data, DATA)
+    auto = certify.study_from_dict(dict(STUDY, study=dict(STUDY["study"], block_size="auto")), DATA)
+    assert schema.block_size(auto.study) == schema.AUTO_BLOCK[jax.default_backend()] == 256
+    assert schema.block_size(certify.study_from_dict(STUDY, DATA).study) == N

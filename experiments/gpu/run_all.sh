@@ -19,6 +19,10 @@
 #               batch 262144 with the H∞ Gram kernel (after profile), and, after noise_map,
 #               experiments/gpu/check_kernels.py (each kernel against its XLA reference,
 #               compile time)                                                       -> kernels.md
+#   commands    experiments/cold_warm.py: process wall time of `jvs run`, the 10,008-trial noisy map
+#               and `jvs worst-case` on the MJX arm, each with the compile cache cold, then warm -> commands.md
+#   certify     `jvs certify configs/certify_kinematic.yaml` as shipped (10,000 draws, six candidates,
+#               the scale sweep, the worst-case search, the required calibration), timed  -> certify.md
 #   worst_case  experiments/worst_case_bench.py on the MJX arm (gradient search
 #               against margin-filtered random search, --compile-once), up to 3
 #               seeds, 70–90 s per method and seed (the MJX gradient compiles for
@@ -43,7 +47,8 @@
 #
 # Environment:
 #   JVS_GPU_BUDGET  total seconds for the stages (default 520; the install comes before)
-#   JVS_GPU_STAGES  the stages to run, of: env kinematic profile map_cost mjx image noise_map kernels worst_case
+#   JVS_GPU_STAGES  the stages to run, of: env kinematic profile map_cost mjx image noise_map kernels commands certify
+#                   worst_case
 #                   (default all)
 #   JVS_GPU_SMOKE=1 every stage at a tiny size, with no limit of its own but the total budget (the
 #                   worst case on the kinematic plant: the MJX arm's gradient compiles for minutes
@@ -65,12 +70,12 @@ cd "$REPO" || exit 2
 PY=${PYTHON:-python3}
 DEPS=${DEPS:-/tmp/jvs_deps}
 SMOKE=${JVS_GPU_SMOKE:-0}
-STAGES=" ${JVS_GPU_STAGES:-env kinematic profile map_cost mjx image noise_map kernels worst_case} "
+STAGES=" ${JVS_GPU_STAGES:-env kinematic profile map_cost mjx image noise_map kernels commands certify worst_case} "
 for s in $STAGES; do
     case $s in
-    env | kinematic | profile | map_cost | mjx | image | noise_map | kernels | worst_case) ;;
+    env | kinematic | profile | map_cost | mjx | image | noise_map | kernels | commands | certify | worst_case) ;;
     *)
-        echo "run_all.sh: JVS_GPU_STAGES: unknown stage '$s' (env kinematic profile map_cost mjx image noise_map kernels worst_case)" >&2
+        echo "run_all.sh: JVS_GPU_STAGES: unknown stage '$s' (env kinematic profile map_cost mjx image noise_map kernels commands certify worst_case)" >&2
         exit 2
         ;;
     esac
@@ -133,6 +138,8 @@ if [ "$SMOKE" = 1 ]; then
     WC_PLANT=()
     WC_PER_MIN=2
     WC_PER_MAX=4
+    CMDS=(--smoke)
+    CERT=(study.draws=16 study.scale_draws=16 "study.laws=[ibvs]" worst_case.laws=none required.points=1)
 else
     KIN=(--batches 65536 262144 1048576 --steps 20 --repeats 3)
     PROF=(--batch 262144 --steps 20)
@@ -150,6 +157,8 @@ else
     # the MJX arm's gradient compiles for ~52 s on an H100: a budget below that leaves it no result
     WC_PER_MIN=70
     WC_PER_MAX=90
+    CMDS=(--only run map10k worst_case_mjx)
+    CERT=()
 fi
 
 export PY REPO
@@ -205,6 +214,22 @@ if want noise_map; then
     if [ -f "$OUT/noise_map/maps.npz" ]; then
         stage noise_map_plot 30 - "$PY" experiments/noise_map.py plot --out "$OUT/noise_map" --figure "$OUT/noise_map.png"
     fi
+fi
+
+if want commands; then
+    stage commands 300 commands.md "$PY" experiments/cold_warm.py "${CMDS[@]}"
+fi
+if want certify; then
+    certify_timed() {
+        local t0=$SECONDS
+        "$PY" -m jvs.cli certify configs/certify_kinematic.yaml "$@" --out /tmp/jvs_certify --force 2>/tmp/jvs_certify.err
+        local rc=$?
+        grep -E "^certificate: " /tmp/jvs_certify.err | tail -3
+        echo "jvs certify configs/certify_kinematic.yaml $*: exit $rc, $((SECONDS - t0)) s wall"
+        [ -f /tmp/jvs_certify/summary.json ] && "$PY" -c "import json; s = json.load(open('/tmp/jvs_certify/summary.json')); print(s['verdict'])"
+    }
+    export -f certify_timed
+    stage certify 400 certify.md bash -c 'certify_timed "$@"' _ "${CERT[@]}"
 fi
 
 if want kernels; then  # the check last but the worst case: Triton compiles the F kernel for minutes

@@ -26,7 +26,7 @@ from jvs.app.studies.certify.loops import (
 )
 from jvs.app.studies.certify.page import draw_figures, draws_table, figure_file, html_page, markdown
 from jvs.app.studies.certify.required import bisect, groups_of, stated_sigmas
-from jvs.app.studies.certify.schema import GROUPS, TARGET_SHARE, Study, StudyError, study_dict
+from jvs.app.studies.certify.schema import GROUPS, TARGET_SHARE, Study, StudyError, block_size, study_dict
 from jvs.app.studies.certify.worst import search_worst
 from jvs.batch import execution, stats
 from jvs.batch.progress import Progress
@@ -270,7 +270,7 @@ def certify(study: Study, progress: Callable[[str], None] | None = None, command
     starts = None
     results: dict[str, dict] = {}
     setups: dict = {}
-    block = min(s.block_size, s.draws)
+    block = min(block_size(s), s.draws)
     m = min(s.scale_draws, s.draws)
     rq = study.required
     mr = min(rq.draws, s.draws)

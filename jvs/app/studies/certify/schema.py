@@ -22,6 +22,8 @@ from jvs.app import config as cfgmod
 #: the candidates a study runs unless it names others: every recipe and the classic laws
 DEFAULT_LAWS = ("paper", "modern", "handover", "ibvs", "pbvs", "vs_2_5d")
 PLANTS = cfgmod.PLANT_KINDS
+#: ``study.block_size: auto`` per JAX backend: the draws stepped together
+AUTO_BLOCK = {"cpu": 256, "gpu": 4096, "cuda": 4096, "rocm": 4096, "tpu": 4096}
 #: the share a verdict asks for, and the confidence of the intervals
 TARGET_SHARE = 0.99
 
@@ -147,7 +149,8 @@ class StudySection:
       scale_draws: draws per scale other than 1 (the first ones of the scale-1 draws' standard
         normals, each with the first of its start candidates its own true camera sees the target
         from); scale 1 is the main run, every draw.
-      block_size: draws stepped together (the queue's slots, the one compiled shape).
+      block_size: draws stepped together (the queue's slots, the one compiled shape): a positive
+        integer, or ``auto``, :data:`AUTO_BLOCK` by backend (a GPU needs many trials per kernel).
       workers: processes that run the draws, one per CPU core (a positive integer, or ``auto``:
         one per core on the CPU backend for enough draws, :func:`jvs.batch.execution.resolve`);
         the results do not depend on it.
@@ -167,7 +170,7 @@ class StudySection:
     dt: float = 0.04
     scales: tuple = (0.5, 1.0, 2.0, 4.0, 8.0)
     scale_draws: int = 1000
-    block_size: int = 256
+    block_size: Any = "auto"
     workers: Any = "auto"
     dtype: str = "float32"
 
@@ -178,7 +181,6 @@ class StudySection:
             ("max_steps", 1),
             ("modern_max_steps", 1),
             ("scale_draws", 1),
-            ("block_size", 1),
         ):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < low:
@@ -204,11 +206,23 @@ class StudySection:
         if not (isinstance(s, (list, tuple)) and s and all(_num(x) and x > 0 for x in s)):
             _fail("study.scales", f"must be a list of numbers > 0, got {s!r}")
         object.__setattr__(self, "scales", tuple(sorted(float(x) for x in s)))
+        b = self.block_size
+        if b != "auto" and (isinstance(b, bool) or not isinstance(b, int) or b < 1):
+            _fail("study.block_size", f"must be an integer ≥ 1 or auto, got {b!r}")
         w = self.workers
         if w != "auto" and (isinstance(w, bool) or not isinstance(w, int) or w < 1):
             _fail("study.workers", f"must be a positive integer or auto, got {w!r}")
         if self.dtype not in ("float32", "float64"):
             _fail("study.dtype", f"must be float32 or float64, got {self.dtype!r}")
+
+
+def block_size(section: StudySection) -> int:
+    """The slots ``study.block_size`` comes to on this process's backend."""
+    if section.block_size != "auto":
+        return section.block_size
+    import jax
+
+    return AUTO_BLOCK.get(jax.default_backend(), 256)
 
 
 @dataclasses.dataclass(frozen=True)
