@@ -1,0 +1,46 @@
+"""jvs.app.studies.worst_case, its checks before anything is built: the search's dtype by the
+horizon, the refusal of a float64 search with JAX's x64 off (naming worst_case.dtype), and
+which plants are searched through a proxy. The study itself runs in test_worst_case.py."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import pytest
+
+from jvs.app import config as cfgmod
+from jvs.app.studies import worst_case as study
+from jvs.search import worst_case
+
+
+def _cfg(max_steps: int, dtype: str = "auto", plant: str = "kinematic") -> cfgmod.Config:
+    base = cfgmod.Config()
+    return dataclasses.replace(
+        base,
+        loop=base.loop.with_horizon(max_steps),
+        worst_case=dataclasses.replace(base.worst_case, dtype=dtype),
+        plant=cfgmod.PlantConfig(kind=plant),
+    )
+
+
+def test_needs_x64_by_the_horizon_or_the_stated_dtype():
+    n = worst_case.FLOAT64_FROM_STEPS
+    assert not study.needs_x64(_cfg(n - 1)) and study.needs_x64(_cfg(n))
+    assert not study.needs_x64(_cfg(10 * n, "float32")) and study.needs_x64(_cfg(5, "float64"))
+
+
+def test_a_float64_search_with_x64_off_is_refused_naming_the_key():
+    with jax.enable_x64(False):
+        with pytest.raises(cfgmod.ConfigError) as e:
+            study.worst_case_setup(_cfg(worst_case.FLOAT64_FROM_STEPS))
+    msg = str(e.value)
+    n = worst_case.FLOAT64_FROM_STEPS
+    assert msg.startswith(f"worst_case.dtype: the search runs in float64 ('auto' at loop.horizon.max_steps={n})")
+    assert "or set worst_case.dtype=float32" in msg
+
+
+def test_only_the_mjx_plants_have_a_proxy():
+    assert study.proxy_plant(_cfg(10), None) is None
+    assert study.proxy_plant(_cfg(10, plant="arm"), None) is None
+    assert study.PROXY_PLANTS["mjx_arm"] == {"kind": "arm"}
