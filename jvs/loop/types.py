@@ -234,6 +234,16 @@ class Refill:
 ROLLOUTS: dict[str, type] = {Scan.kind: Scan, EarlyExit.kind: EarlyExit, Refill.kind: Refill}
 
 
+def reads_estimate(rule) -> bool:
+    """Whether a stop rule's ``check`` reads the pose estimate (d(T), θ̂): the rule's own
+    ``reads_estimate`` where it declares one, else True for the d(T) rules
+    (:class:`jvs.control.stopping.PoseStop`, :class:`jvs.control.stopping.NoiseAwareStop`)."""
+    declared = getattr(rule, "reads_estimate", None)
+    if declared is not None:
+        return bool(declared)
+    return isinstance(rule, (stopping.PoseStop, stopping.NoiseAwareStop))
+
+
 def _check_ints(obj, rules) -> None:
     for name, low, text in rules:
         v = getattr(obj, name)
@@ -246,6 +256,13 @@ def _check_ints(obj, rules) -> None:
 class Loop:
     """How one trial runs: one object per concern (in the manner of diffrax's ``diffeqsolve``).
 
+    Parts that cannot work together are refused when the loop is built (a ``ValueError`` that
+    starts with the field's name and says why), from what the parts declare: the law's
+    ``needs_estimate``, the estimator's ``reads_truth``, whether the stop rule reads the
+    estimate, the rollout's ``stops_early`` and ``queued``. What depends on the scene or the
+    trial (the target's lines and corners, the gains' type, dtypes) is checked when a trial is
+    traced (:func:`jvs.loop.check_compatible`).
+
     A pytree whose leaves are the stop rule's thresholds (a change does not recompile a jitted
     rollout); everything else is static (part of jit's cache key). Named recipes are in
     :mod:`jvs.loop.recipes`; a config's ``loop:`` section is this object (``preset:`` picks a recipe).
@@ -257,8 +274,10 @@ class Loop:
       stop: a stop rule of :mod:`jvs.control.stopping` (:class:`~jvs.control.stopping.PoseStop`,
         :class:`~jvs.control.stopping.NoiseAwareStop`, :class:`~jvs.control.stopping.FeatureStop`,
         :class:`~jvs.control.stopping.NeverStop`); None: the law's own (``control.LAWS[law].stop``).
+        A law that runs no estimator needs a rule that reads none (:func:`reads_estimate`).
       smoother: None, or a smoother of the estimate over time
-        (:class:`jvs.vision.filtering.TemporalFilter`); not applied to estimators that read the truth.
+        (:class:`jvs.vision.filtering.TemporalFilter`); refused with an endgame, with a law that
+        runs no estimator and with an estimator that reads the truth (neither is smoothed).
       endgame: None, or an endgame near the goal (:class:`jvs.control.dwell.LookAndMove`).
       sensing: :class:`Sensing` (samples per edge, goal frames).
       horizon: :class:`Horizon` (steps, period).
@@ -305,10 +324,38 @@ class Loop:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float, np.floating)) or not v >= 0:
                 fail(name, "a number ≥ 0")
+        self._check_parts(fail)
+
+    def _check_parts(self, fail) -> None:
+        """Refuse parts that cannot work together, from what each declares: the law's
+        ``needs_estimate`` (:data:`jvs.control.laws.LAWS`), the estimator's ``reads_truth``
+        (:data:`jvs.vision.epipolar.ESTIMATORS`), a stop rule's reading of the estimate
+        (:func:`reads_estimate`) and the rollout's ``stops_early`` and ``queued``. Each raises
+        ``fail(field, rule)``: a ``ValueError`` that starts with the field's name."""
+        law, estimator = control.LAWS[self.law], epipolar.ESTIMATORS[self.estimator]
         if self.smoother is not None and self.endgame is not None:
             fail("smoother", "null with an endgame (look-and-move averages at rest instead)")
-        if self.rollout.stops_early and self.save.trajectory:
-            fail("rollout", "Scan() when save.trajectory is on (an early exit returns no per-step arrays)")
+        if self.smoother is not None and not law.needs_estimate:
+            fail("smoother", f"null with law {self.law!r}, which runs no pose estimator (nothing to smooth)")
+        if self.smoother is not None and estimator.reads_truth:
+            fail("smoother", f"null with estimator {self.estimator!r}, which reads the truth (it is not smoothed)")
+        if isinstance(self.stop, stopping.NeverStop) and self.stop.measure is not None:
+            measure = self.stop.measure  # whose thresholds and residual it computes
+            if isinstance(measure, stopping.NeverStop) or not isinstance(measure, tuple(stopping.STOP_RULES.values())):
+                fail(
+                    "stop", "a NeverStop whose measure is null (the law's own rule) or a stop rule other than NeverStop"
+                )
+        rule = stopping.resolve(self.stop, law.stop)
+        if not law.needs_estimate and not isinstance(rule, stopping.NeverStop) and reads_estimate(rule):
+            # it would read the placeholder estimate (d(T) = 0, θ̂ = 0) and stop at the first step
+            own = "" if self.stop is not None else f" (null is the law's own, {type(rule).__name__})"
+            fail(
+                "stop",
+                f"a rule that reads no pose estimate with law {self.law!r}, which runs no estimator "
+                f"(e.g. FeatureStop){own}",
+            )
+        if self.save.trajectory and (self.rollout.stops_early or self.rollout.queued):
+            fail("rollout", "Scan() when save.trajectory is on (a rollout that stops early returns no per-step arrays)")
 
     def with_trajectory(self) -> Loop:
         """This loop saving its trajectory (an early exit becomes a scan: ``jvs run``'s figures)."""
