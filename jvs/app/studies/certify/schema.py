@@ -28,8 +28,9 @@ AUTO_BLOCK = {"cpu": 256, "gpu": 4096, "cuda": 4096, "rocm": 4096, "tpu": 4096}
 TARGET_SHARE = 0.99
 
 
-class StudyError(ValueError):
-    """A bad study config value; the message names the dotted key and the value."""
+class StudyError(cfgmod.ConfigError):
+    """A bad study config value; the message names the dotted key and the value (a
+    :class:`jvs.app.config.ConfigError`, so every command's bad input is one kind of error)."""
 
 
 def _fail(key: str, msg: str):
