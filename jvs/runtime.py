@@ -53,8 +53,10 @@ _STATE: dict = {"threefry_unrolled": False, "compile_cache": None}
 
 #: the persistent compilation cache's bound (JAX evicts the least recently used entries beyond it)
 CACHE_MAX_BYTES = 4 * 2**30
-#: programs compiled faster than this (s) are not cached
-CACHE_MIN_COMPILE_S = 0.2
+#: programs compiled faster than this (s) are not cached: 0, every one (a command's set-up and
+#: sampling are about 150 small programs that compile in under 0.2 s each; cached, a warm
+#: ``jvs sweep`` of the noisy map spent 3.0 s on them instead of 5.8 s, 2-core CPU)
+CACHE_MIN_COMPILE_S = 0.0
 
 
 def default_cache_dir(environ: MutableMapping[str, str] = os.environ) -> str | None:
@@ -104,7 +106,6 @@ def init(
             os.makedirs(folder, exist_ok=True)
             jax.config.update("jax_compilation_cache_dir", folder)
             jax.config.update("jax_compilation_cache_max_size", CACHE_MAX_BYTES)
-            # programs that compile in under this are cheaper to compile than to read back
             jax.config.update("jax_persistent_cache_min_compile_time_secs", CACHE_MIN_COMPILE_S)
         jax.config.update("jax_enable_compilation_cache", folder is not None)
         _STATE["compile_cache"] = folder

@@ -36,7 +36,7 @@ import numpy as np
 from jax.sharding import Mesh, NamedSharding
 from jax.sharding import PartitionSpec as P
 
-from jvs.batch import store
+from jvs.batch import exported, store
 from jvs.batch.metrics import METRICS, queue_metrics, trial_metrics
 from jvs.batch.progress import Progress
 from jvs.loop import Loop, Scene, Trial
@@ -129,13 +129,15 @@ def _take(trials: Trial, idx: np.ndarray) -> Trial:
 _COMPILED: dict = {}
 
 
-def _compiled(run, plant_d, scene_d, block: Trial, counts, block_size: int, devices: tuple):
+def _compiled(run, program_key: tuple, plant_d, scene_d, block: Trial, counts, block_size: int, devices: tuple):
     """The runner compiled for one block's shape, refused (:class:`TooLarge`) when its buffers
-    exceed the memory free on a device; cached beside the runner."""
+    exceed the memory free on a device; cached beside the runner. The traced program is kept on
+    disk under ``program_key`` (:func:`jvs.batch.exported.cached`): a later process skips tracing."""
     shapes = jax.tree.map(lambda x: (np.shape(x), str(x.dtype)), (scene_d, block))
     key = (id(run), str(shapes))
     if key not in _COMPILED:
-        compiled = run.lower(plant_d, scene_d, block, counts).compile()
+        program = exported.cached(run, program_key, plant_d, scene_d, block, counts)
+        compiled = program.lower(plant_d, scene_d, block, counts).compile()
         try:
             ma = compiled.memory_analysis()
             need = (ma.temp_size_in_bytes + ma.argument_size_in_bytes + ma.output_size_in_bytes) / len(devices)
@@ -255,6 +257,7 @@ def run_chunks(
 
     if len(parts) < n_chunks:
         run, batch_sharding, replicated = _runner(cfg, devices, block_size, job.per_trial_scene)
+        program_key = ("jvs.batch.chunks._runner", repr(cfg), block_size, job.per_trial_scene)
         plant_d = jax.device_put(job.plant, replicated)
         host = job.on_host()
         scene_d = None if job.per_trial_scene else jax.device_put(job.scene, replicated)
@@ -263,7 +266,8 @@ def run_chunks(
         block = jax.device_put(_take(host.trials, idx), batch_sharding)
         scene = jax.device_put(_take(host.scene, idx), batch_sharding) if job.per_trial_scene else scene_d
         counts = jax.device_put(counts.astype(np.int32), batch_sharding)
-        out = _compiled(run, plant_d, scene, block, counts, block_size, devices)(plant_d, scene, block, counts)
+        compiled = _compiled(run, program_key, plant_d, scene, block, counts, block_size, devices)
+        out = compiled(plant_d, scene, block, counts)
         return {k: np.asarray(out[k]) for k in METRICS}
 
     def run_range(lo: int, hi: int) -> dict:
