@@ -7,7 +7,7 @@
 sweep:
   seed: 0
   chunk_size: 1024
-  workers: auto   # on a CPU, one process per core for a large map (jvs.batch.workers; the results of one process)
+  workers: auto   # on a CPU, one process per core for a large map (jvs.batch.execution.Workers; the results of one process)
   distribution:
     noise_px: 0.5
     start_rot_deg: [2.0, 10.0]

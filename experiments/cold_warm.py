@@ -33,6 +33,14 @@ ROOT = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..")
 COMMANDS = {
     "run": ["run", "configs/run_default.yaml"],
     "map": ["sweep", "configs/sweep_noisy_focal_rtilde.yaml"],
+    # the 10,008-trial map of experiments/map_cost.py (278 a cell), as one chunk of 2048-slot queues
+    "map10k": [
+        "sweep",
+        "configs/sweep_noisy_focal_rtilde.yaml",
+        "sweep.grid.per_cell=278",
+        "sweep.block_size=2048",
+        "sweep.chunk_size=10008",
+    ],
     "worst_case_mjx": [
         "worst-case",
         "configs/worst_case.yaml",

@@ -138,7 +138,7 @@ if [ "$SMOKE" = 1 ]; then
     WC_PLANT=()
     WC_PER_MIN=2
     WC_PER_MAX=4
-    CMDS=(--smoke)
+    CMDS=(--only run)
     CERT=(study.draws=16 study.scale_draws=16 "study.laws=[ibvs]" worst_case.laws=none required.points=1)
 else
     KIN=(--batches 65536 262144 1048576 --steps 20 --repeats 3)
