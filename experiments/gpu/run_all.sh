@@ -224,7 +224,7 @@ if want certify; then
         local t0=$SECONDS
         "$PY" -m jvs.cli certify configs/certify_kinematic.yaml "$@" --out /tmp/jvs_certify --force 2>/tmp/jvs_certify.err
         local rc=$?
-        grep -E "^certificate: " /tmp/jvs_certify.err | tail -3
+        grep -E "certificate: " /tmp/jvs_certify.err | tail -2
         echo "jvs certify configs/certify_kinematic.yaml $*: exit $rc, $((SECONDS - t0)) s wall"
         [ -f /tmp/jvs_certify/summary.json ] && "$PY" -c "import json; s = json.load(open('/tmp/jvs_certify/summary.json')); print(s['verdict'])"
     }
