@@ -11,10 +11,11 @@ function of the stack it was traced from (the compiled program's stack frames). 
 wall time per trial-step, the busy thread-time per trial-step (the CPU's threads together) and
 how much of the threads' time of the profiled run it is, then the thread-time
 per trial-step of the loop's stages (the ``jax.named_scope`` of :func:`jvs.loop.stages`:
-observe, estimate, smooth, control, stop, plant; ``prepare`` is :func:`jvs.loop.prepare`, the
-per-trial work before the first step, spread over the steps; ``other`` the rest of the step,
-the outcome and the carry's bookkeeping, ``unattributed`` what XLA added, such as copies), and
-of the ``--top`` source lines.
+observe, undistort, endgame, estimate, smooth, control, stop, plant, metrics (eq 12's rate),
+outcome (the outcome codes and the carry's bookkeeping); ``prepare`` is :func:`jvs.loop.prepare`,
+the per-trial work before the first step, spread over the steps; ``other`` the rest, such as the
+step's keys and the rollout's loop, ``unattributed`` what XLA added, such as copies), and of the
+``--top`` source lines.
 
 The trace's own cost makes the profiled run somewhat slower than the unprofiled one; compare
 shares, and compare runs of one process or of one machine state.
@@ -36,7 +37,20 @@ from jvs import loop
 from jvs.app import config as cfgmod
 from jvs.app import factory, paper
 
-STAGES = ("prepare", "observe", "estimate", "smooth", "control", "stop", "plant")
+#: the stages' scopes; an operation inside several is charged to the first listed
+STAGES = (
+    "prepare",
+    "observe",
+    "undistort",
+    "endgame",
+    "estimate",
+    "smooth",
+    "control",
+    "stop",
+    "plant",
+    "metrics",
+    "outcome",
+)
 
 
 def inputs(recipe: str, batch: int, steps: int, noise_px: float = 0.5, rollout: str = "scan"):
