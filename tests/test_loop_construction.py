@@ -169,3 +169,14 @@ def test_the_shipped_configs_build(path):
     for law in cfg.compare.laws if os.path.basename(path).startswith("compare_") else ():
         dataclasses.replace(cfg.loop, law=law)  # jvs compare's loop of each law
     assert isinstance(cfg.loop, loop.Loop)
+
+
+def test_compare_refuses_a_law_its_loop_cannot_run():
+    """``jvs compare`` of a pose stop rule with a law that runs no estimator: one ConfigError
+    naming ``compare.laws`` and the law, before anything is built."""
+    from jvs.app import config as cfgmod
+    from jvs.app.studies import compare
+
+    cfg = cfgmod.from_dict({"loop": {"stop": {"kind": "pose"}}, "compare": {"laws": ["ibvs"]}}, command="compare")
+    with pytest.raises(cfgmod.ConfigError, match=r"compare.laws: ibvs: loop.stop"):
+        compare.compare_setups(cfg, compare.estimators_of(cfg))

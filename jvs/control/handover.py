@@ -320,6 +320,11 @@ class HandoverStop:
     floor_samples: int = 0
     hold: int = 100
 
+    @property
+    def reads_estimate(self) -> bool:
+        """Its ρ test reads the trial's estimate when it has a floor (``floor_samples`` > 0)."""
+        return self.floor_samples > 0
+
     def __post_init__(self):
         def is_int(v):
             return isinstance(v, (int, np.integer)) and not isinstance(v, bool)

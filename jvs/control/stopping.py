@@ -147,6 +147,8 @@ class StopRule(Protocol):
 
     Attributes:
       kind: its name in a config (``loop.stop: {kind: ...}``).
+      reads_estimate: whether ``check`` reads the pose estimate (d(T), θ̂); a loop whose law runs
+        no estimator refuses such a rule at construction.
     """
 
     kind: ClassVar[str]
@@ -185,6 +187,7 @@ class PoseStop:
     """
 
     kind: ClassVar[str] = "pose"
+    reads_estimate: ClassVar[bool] = True  # check reads d(T) and θ̂
     d_px: float = 1.0
     theta_deg: float = 0.5
     hold: int = 1
@@ -229,6 +232,7 @@ class NoiseAwareStop:
     """
 
     kind: ClassVar[str] = "noise_aware"
+    reads_estimate: ClassVar[bool] = True  # check reads d(T) and θ̂
     d_px: float = 1.0
     theta_deg: float = 0.5
     factor: float = 1.4
@@ -278,6 +282,7 @@ class FeatureStop:
     """
 
     kind: ClassVar[str] = "feature"
+    reads_estimate: ClassVar[bool] = False  # check reads the pixels alone
     px: float = 1.0
     factor: float = 0.0
     hold: int = 1
@@ -306,6 +311,7 @@ class NeverStop:
     gradients). Reports the residual of ``measure`` (None: the law's own rule) as ``d_final``."""
 
     kind: ClassVar[str] = "never"
+    reads_estimate: ClassVar[bool] = False  # check reads the pixels alone
     measure: Any = None
     hold: int = 1
 

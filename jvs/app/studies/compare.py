@@ -65,7 +65,10 @@ def compare_setups(cfg: cfgmod.Config, estimators: dict[str, str | None]) -> dic
     check_workers(cfg)
     setups = {}
     for law in estimators:
-        law_loop = dataclasses.replace(cfg.loop, law=law, estimator=estimators[law] or cfg.loop.estimator)
+        try:
+            law_loop = dataclasses.replace(cfg.loop, law=law, estimator=estimators[law] or cfg.loop.estimator)
+        except ValueError as e:  # a loop this law cannot run (jvs.loop.Loop's construction checks)
+            raise cfgmod.ConfigError(f"compare.laws: {law}: loop.{e}") from None
         setups[law] = factory.build(dataclasses.replace(cfg, loop=law_loop, control={}))
         if len(setups) == 1:
             check_size(cfg, setups[law])
