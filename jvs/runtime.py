@@ -69,6 +69,30 @@ def default_cache_dir(environ: MutableMapping[str, str] = os.environ) -> str | N
     return os.path.join(base, "jvs", "jax")
 
 
+def repair_cache(folder: str) -> int:
+    """Remove the compiled entries of ``folder`` that lack their access-time file; returns how many.
+
+    JAX keeps an entry as two files, ``KEY-cache`` and ``KEY-atime``, written one after the
+    other; a process that ends between the two (an interrupt, a terminated worker) leaves the
+    first alone. With a size bound set, JAX 0.10's eviction reads every entry's access time
+    before each write and fails on such an orphan, so from then on no new program is stored (a
+    warning per program). Removing the orphan costs one recompile of that program.
+    """
+    removed = 0
+    try:
+        names = set(os.listdir(folder))
+    except OSError:
+        return 0
+    for name in names:
+        if name.endswith("-cache") and name[: -len("-cache")] + "-atime" not in names:
+            try:
+                os.remove(os.path.join(folder, name))
+                removed += 1
+            except OSError:  # another process removed or completed it meanwhile
+                pass
+    return removed
+
+
 def init(
     *,
     x64: bool | None = None,
@@ -104,6 +128,7 @@ def init(
         if folder is not None:
             folder = os.path.abspath(os.path.expanduser(folder))
             os.makedirs(folder, exist_ok=True)
+            repair_cache(folder)
             jax.config.update("jax_compilation_cache_dir", folder)
             jax.config.update("jax_compilation_cache_max_size", CACHE_MAX_BYTES)
             jax.config.update("jax_persistent_cache_min_compile_time_secs", CACHE_MIN_COMPILE_S)

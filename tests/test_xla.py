@@ -82,3 +82,15 @@ def test_threefry_is_unrolled_on_the_cpu_and_its_bits_are_threefrys():
     f = jax.jit(threefry_2x32)
     assert " while(" not in f.lower(key, count).compile().as_text()
     assert [int(x) for x in f(key, count)] == [0xC4923A9C, 0x483DF7A0]
+
+
+def test_a_cache_entry_without_its_access_time_is_removed(tmp_path):
+    """An entry a process left half-written (``KEY-cache`` without ``KEY-atime``) is removed, so
+    JAX's bounded cache keeps storing new programs; complete entries and other files stay."""
+    from jvs import runtime
+
+    for name in ("a-cache", "a-atime", "b-cache", "c-atime", "notes.txt"):
+        (tmp_path / name).write_bytes(b"x")
+    assert runtime.repair_cache(str(tmp_path)) == 1
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a-atime", "a-cache", "c-atime", "notes.txt"]
+    assert runtime.repair_cache(str(tmp_path / "missing")) == 0
