@@ -96,8 +96,13 @@ def sweep(
     chunk_size = _positive_int(chunk_size, "chunk_size")
     block_size = _positive_int(block_size, "block_size")
     n = batch_size(trials)
-    if per_trial_scene and batch_size(scene) != n:
-        raise ValueError(f"per_trial_scene: the scene's leading axis must be the {n} trials', got {batch_size(scene)}")
+    if per_trial_scene:
+        try:
+            lead = batch_size(scene)
+        except ValueError:  # leaves without one common leading axis
+            lead = None
+        if lead != n:
+            raise ValueError(f"per_trial_scene: the scene's leading axis must be the {n} trials', got {lead}")
     job = Job(plant, scene, trials, cfg, chunk_size, block_size, per_trial_scene)
     own = progress is True
     tracker = Progress(n, label=f"sweep[{cfg.estimator}]", bar=True) if own else (progress or None)
