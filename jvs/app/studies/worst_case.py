@@ -1,6 +1,7 @@
 """``jvs worst-case``: the gradient search for the worst calibration error, its worst point
-replayed as a ``jvs run`` (:func:`worst_case_study`); and the setup the gradient studies share
-(:func:`worst_case_setup`)."""
+replayed as a ``jvs run`` (:func:`worst_case_study`); the setup the gradient studies share
+(:func:`worst_case_setup`); and the plant whose gradient can steer a search on a costly one
+(:func:`proxy_plant`)."""
 
 from __future__ import annotations
 
@@ -42,6 +43,28 @@ def worst_case_setup(cfg: cfgmod.Config):
     return dtype, setup, base, worst_case.search_loop_config(setup.loop)
 
 
+#: ``plant`` changes that turn a plant whose reverse pass is costly into the pure-JAX model of the
+#: same arm and resolved-rate controller (:func:`proxy_plant`): the MJX arm's dynamics dropped.
+PROXY_PLANTS = {"mjx_arm": {"kind": "arm"}, "mjcf": {"dynamics": "kinematic"}}
+
+
+def proxy_plant(cfg: cfgmod.Config, setup: factory.Setup):
+    """The plant whose gradient steers :func:`jvs.search.worst_case.search` (its ``proxy``) on
+    ``cfg``'s plant, or None where that plant's own gradient is cheap.
+
+    For the MJX arm (``plant.kind: mjx_arm``, or ``mjcf`` with ``dynamics: mjx``) it is the pure-JAX
+    kinematic arm of the same config (:data:`PROXY_PLANTS`): the same arm, base, tool and
+    resolved-rate controller (joint rates, speed and joint limits), the commanded joint rates
+    held exactly instead of tracked by servos through the dynamics. Its reverse pass compiles
+    and runs at a fraction of MJX's; the search still rolls every candidate out on the MJX arm
+    and reports that value.
+    """
+    change = PROXY_PLANTS.get(cfg.plant.kind)
+    if change is None or (cfg.plant.kind == "mjcf" and cfg.plant.dynamics != "mjx"):
+        return None
+    return factory.build_plant(dataclasses.replace(cfg, plant=dataclasses.replace(cfg.plant, **change)), setup.scene)
+
+
 def needs_x64(cfg: cfgmod.Config) -> bool:
     """Whether the search of ``cfg`` runs in float64 (``worst_case.dtype``, by the horizon for auto)."""
     import jax.numpy as jnp
@@ -71,15 +94,26 @@ def replay_config(cfg: cfgmod.Config, z, setup: factory.Setup, horizon: int, run
     )
 
 
-def worst_case_study(cfg: cfgmod.Config, progress: Callable[[str], None] = lambda msg: None) -> report.Report:
+def worst_case_study(
+    cfg: cfgmod.Config,
+    progress: Callable[[str], None] = lambda msg: None,
+    *,
+    screen=None,
+    steer_by_proxy: bool = False,
+) -> report.Report:
     """The search of ``cfg``'s ``worst_case`` section from ``cfg``'s trial, its worst point
     replayed over ``worst_case.replay_factor`` × the horizon with the config's stop rule.
+
+    ``screen`` (a :class:`jvs.search.worst_case.Screen`, None: uniform starts) and
+    ``steer_by_proxy`` (the gradient of :func:`proxy_plant`, where the plant has one) are
+    :func:`jvs.search.worst_case.search`'s options; the reported values are the config's plant's.
 
     Returns:
       The report of ``jvs worst-case``: the objective, the feasible share, the worst point (its
       value, margin, outcome, γ bound and replay) and every start, worst first
-      (:func:`jvs.search.worst_case.ranked_starts`); ``search.npz`` (the whole
-      :class:`jvs.search.worst_case.SearchResult`); the objective figure; the markdown; the config; and
+      (:func:`jvs.search.worst_case.ranked_starts`); ``search.npz`` (the
+      :class:`jvs.search.worst_case.SearchResult` but its wall-clock times, which the summary's
+      ``wall_s`` sums up); the objective figure; the markdown; the config; and
       the replay as the child report ``worst_run`` (a ``jvs run`` folder that runs again).
     """
     import jax.numpy as jnp
@@ -105,8 +139,17 @@ def worst_case_study(cfg: cfgmod.Config, progress: Callable[[str], None] = lambd
             f"{int(np.sum(np.asarray(feasible)))}/{settings.n_starts} candidates feasible"
         )
 
+    proxy = proxy_plant(cfg, setup) if steer_by_proxy else None
     res = worst_case.search(
-        setup.plant, setup.scene, base, lcfg, settings, seed=cfg.trial.seed, on_iteration=on_iteration
+        setup.plant,
+        setup.scene,
+        base,
+        lcfg,
+        settings,
+        seed=cfg.trial.seed,
+        on_iteration=on_iteration,
+        screen=screen,
+        proxy=proxy,
     )
     nonfinite = int(np.sum(np.asarray(res.nonfinite_grad)))
     if nonfinite:
@@ -142,10 +185,15 @@ def worst_case_study(cfg: cfgmod.Config, progress: Callable[[str], None] = lambd
         feasible_fraction=stats.share(np.asarray(res.feasible, bool)).value,
         nonfinite_grad_entries=nonfinite,
         wall_s=float(res.wall_s[-1]),
+        screened_draws=int(res.screen_draws[-1]) if len(res.screen_draws) else 0,
+        steered_by="the plant's own gradient" if proxy is None else f"the gradient of {type(proxy).__name__}",
         worst=dict(w, gamma_bound=gamma_bound, gamma=setup.loop.gamma, replay=replay_info),
         starts=starts,
     )
-    search = {f.name: np.asarray(getattr(res, f.name)) for f in dataclasses.fields(res)}
+    # the wall-clock arrays go to the summary's wall_s, not to search.npz: `jvs rerun` compares
+    # the .npz byte for byte, and only the computed arrays repeat
+    clocks = ("wall_s", "screen_wall_s")
+    search = {f.name: np.asarray(getattr(res, f.name)) for f in dataclasses.fields(res) if f.name not in clocks}
     figures, links = [], []
     if cfg.output.figures:
         history = np.asarray(res.history)
