@@ -26,6 +26,7 @@ from jvs.app import config as cfgmod
 from jvs.app import factory, plotting
 from jvs.app.studies import compare as compare_study
 from jvs.app.studies import run as run_study
+from jvs.batch import chunks
 from jvs.batch import sweep as sweep_mod
 from jvs.control import stopping
 
@@ -253,7 +254,7 @@ def test_a_block_larger_than_the_batch_is_capped_and_a_block_too_large_is_refuse
 
     scene, trials, lp = tiny_batch
     with monkeypatch.context() as m:  # nothing free: the compiled block is refused, naming the key
-        m.setattr(sweep_mod, "free_bytes", lambda device=None: 1)
+        m.setattr(chunks, "free_bytes", lambda device=None: 1)
         with pytest.raises(sweep_mod.TooLarge, match=r"^block_size: one compiled block of 3 trials"):
             sweep_mod.sweep(KinematicPlant(), scene, trials, lp, block_size=10**8, progress=False)
     m = sweep_mod.sweep(

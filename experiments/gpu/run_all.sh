@@ -133,7 +133,7 @@ if [ "$SMOKE" = 1 ]; then
     MAPCOST=(--per-cell 1 --max-steps 4 --block 8 --chunk 36)
     SETS=(--trials 2 --max-steps 4)
     MAP=(--nx 2 --ny 2 --per-cell 1 --sigma-max 0.5)
-    WC=(--steps 3 --starts 2 --batch 4)
+    WC=(--steps 3 --starts 2 --batch 4 --screen 4 --scales 2)
     WC_SEEDS=1
     WC_PLANT=()
     WC_PER_MIN=2
@@ -151,7 +151,7 @@ else
     MAPCOST=(--per-cell 278 --block 2048 --chunk 10008)
     SETS=(--trials 200)
     MAP=()
-    WC=(--steps 50 --starts 64 --batch 4096)
+    WC=(--steps 50 --batch 4096 --starts 256 --screen 4096 --screen-batch 4096 --proxy auto --ascent-share 0.3 --scales 8)
     WC_SEEDS=3
     WC_PLANT=(--set plant.kind=mjx_arm)
     # the MJX arm's gradient compiles for ~52 s on an H100: a budget below that leaves it no result

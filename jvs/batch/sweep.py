@@ -22,11 +22,12 @@ import numpy as np
 
 from jvs.batch import execution as execution_mod
 from jvs.batch.chunks import BLOCK_SIZE, Job, TooLarge, batch_size, free_bytes, gigabytes, host_free_bytes
+from jvs.batch.metrics import METRICS
 from jvs.batch.progress import Progress
 from jvs.loop import Loop, Scene, Trial
 from jvs.plants.base import Plant
 
-__all__ = ["BLOCK_SIZE", "TooLarge", "batch_size", "free_bytes", "gigabytes", "host_free_bytes", "sweep"]
+__all__ = ["BLOCK_SIZE", "METRICS", "TooLarge", "batch_size", "free_bytes", "gigabytes", "host_free_bytes", "sweep"]
 
 
 def _positive_int(value, name: str) -> int:
