@@ -105,10 +105,10 @@ def sweep(
         if lead != n:
             raise ValueError(f"per_trial_scene: the scene's leading axis must be the {n} trials', got {lead}")
     job = Job(plant, scene, trials, cfg, chunk_size, block_size, per_trial_scene)
-    own = progress is True
-    tracker = Progress(n, label=f"sweep[{cfg.estimator}]", bar=True) if own else (progress or None)
+    own = Progress(n, label=f"sweep[{cfg.estimator}]", bar=True) if progress is True else None
+    tracker = own or (progress if isinstance(progress, Progress) else None)
     try:
         return (execution or execution_mod.InProcess()).run(job, out_dir, tracker, on_chunk)
     finally:
-        if own:
-            tracker.close()
+        if own is not None:
+            own.close()
