@@ -4,6 +4,8 @@
 from __future__ import annotations
 
 import dataclasses
+import importlib.util
+import os
 
 import jax
 import jax.numpy as jnp
@@ -77,3 +79,21 @@ def test_progress_counts_resumed_trials_apart_from_the_rate():
     p.advance(20, "done: ")
     assert lines[-1].startswith("map: done: 80/80 trials") and lines[-1].endswith("about 0 s left)")
     p.close()
+
+
+def test_the_runners_traced_program_is_stored_for_later_processes(scene, trials):
+    """With the compilation cache on (the suite's), a sweep's runner goes through
+    jvs.batch.exported: its traced program is a file in the cache's ``exported/`` folder."""
+    from jvs.batch import exported
+
+    if exported.cache_folder() is None or importlib.util.find_spec("flatbuffers") is None:
+        pytest.skip("no compilation cache folder, or no flatbuffers for JAX's serialization")
+
+    def stored():
+        return {c.path for c in exported._MEMO.values() if isinstance(c, exported.Cached)}
+
+    before = stored()
+    cfg = dataclasses.replace(CFG, horizon=loop.Horizon(max_steps=7))  # a program of its own
+    sweep.sweep(KinematicPlant(), scene, trials, cfg, block_size=3)
+    new = stored() - before
+    assert len(new) == 1 and os.path.isfile(new.pop())

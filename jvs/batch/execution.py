@@ -318,7 +318,8 @@ class Workers:
                         error, trace = rest
                         raise error from RuntimeError(f"in sweep worker {w} of {count}:\n{trace}")
         except BaseException:  # an error or an interrupt: the pool's other jobs stop with it
-            _POOLS.pop(next(k for k, p in _POOLS.items() if p is pool), None)
+            for key in [k for k, p in _POOLS.items() if p is pool]:
+                del _POOLS[key]
             pool.stop()
             raise
         out = {}
