@@ -122,3 +122,28 @@ def test_config_field():
     assert cfgmod.from_dict({}, ["sweep.workers=2"]).sweep.workers == 2
     with pytest.raises(cfgmod.ConfigError, match="sweep.workers: must be a positive integer or auto, got 0"):
         cfgmod.from_dict({"sweep": {"workers": 0}})
+
+
+def test_workers_keep_the_parents_cache_bound(scene, trials, tmp_path):
+    """A worker writes the persistent cache as its parent does, size bound included: every entry
+    it stores has its access-time file (an entry without one stops the bounded cache of every
+    process from storing anything)."""
+    import jax
+
+    names = dict(workers._settings())
+    assert names["jax_compilation_cache_max_size"] == jax.config.jax_compilation_cache_max_size
+    assert names["jax_enable_compilation_cache"] == jax.config.jax_enable_compilation_cache
+    folder, bound = jax.config.jax_compilation_cache_dir, jax.config.jax_compilation_cache_max_size
+    try:
+        jax.config.update("jax_compilation_cache_dir", str(tmp_path))
+        jax.config.update("jax_compilation_cache_max_size", 1 << 30)
+        # a fresh pool (its key holds the settings) compiles into the empty folder
+        sweep.sweep(KinematicPlant(), scene, trials, CFG, block_size=BLOCK, execution=workers.Workers(2))
+    finally:
+        jax.config.update("jax_compilation_cache_dir", folder)
+        jax.config.update("jax_compilation_cache_max_size", bound)
+        execution.close_pools()
+    files = set(os.listdir(tmp_path))
+    entries = [f for f in files if f.endswith("-cache")]
+    assert entries
+    assert [f for f in entries if f[: -len("-cache")] + "-atime" not in files] == []

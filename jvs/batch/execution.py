@@ -48,14 +48,17 @@ from jvs.batch import chunks, store
 from jvs.batch.progress import Progress
 
 #: the JAX settings a worker takes from its parent: those that change what is computed, and the
-#: persistent compilation cache
+#: persistent compilation cache with its size bound (a worker without the bound writes entries
+#: without their access-time files, on which the bounded cache of every other process then fails)
 SETTINGS = (
     "jax_enable_x64",
     "jax_default_matmul_precision",
     "jax_numpy_dtype_promotion",
     "jax_default_prng_impl",
     "jax_threefry_partitionable",
+    "jax_enable_compilation_cache",
     "jax_compilation_cache_dir",
+    "jax_compilation_cache_max_size",
     "jax_persistent_cache_min_compile_time_secs",
     "jax_persistent_cache_min_entry_size_bytes",
 )
