@@ -107,14 +107,15 @@ def bench(args) -> dict:
     runs = []
     charge = dict(gradient=0.0, random=0.0)  # --compile-once: seed 0's compilation, charged to later seeds
     for seed in range(args.first_seed, args.first_seed + args.seeds):
-        row: dict[str, Any] = dict(seed=seed, load_before=os.getloadavg()[0])
+        seed_budget = _seed_budget(args, seed)
+        row: dict[str, Any] = dict(seed=seed, budget=seed_budget, load_before=os.getloadavg()[0])
         order = ("gradient", "random") if seed % 2 == 0 else ("random", "gradient")
         order = tuple(m for m in order if m in args.methods)
         for method in order:
             warm = args.compile_once and seed > args.first_seed
             if not args.compile_once or (seed == args.first_seed and method == order[0]):
                 jax.clear_caches()  # (with --compile-once only here: the two methods share no executable)
-            budget = args.budget - charge[method]
+            budget = seed_budget - charge[method]
             traces0 = worst_case.compile_count()
             steps0 = worst_case._search_step._cache_size()
             phase = None
@@ -158,7 +159,7 @@ def bench(args) -> dict:
             wall = np.asarray(wall) + (charge[method] if warm else 0.0)
             first = float(wall[0])
             traces = {k: worst_case.compile_count()[k] - traces0[k] for k in traces0}
-            within = wall <= args.budget
+            within = wall <= seed_budget
             row[method] = dict(
                 wall=wall.tolist(),
                 rollouts=rollouts.tolist(),
@@ -172,13 +173,48 @@ def bench(args) -> dict:
                 phase=phase,
             )
             print(
-                f"seed {seed} {method:8s}: best {row[method]['final']:.2f} in {args.budget:g} s, "
+                f"seed {seed} {method:8s}: best {row[method]['final']:.2f} in {seed_budget:g} s, "
                 f"{row[method]['rollouts_in_budget']} rollouts, first result after {first:.1f} s, "
                 f"margin {margin:.4f}, traces {traces}, load {os.getloadavg()[0]:.1f}",
                 flush=True,
             )
         runs.append(row)
+        if args.json:  # after every seed: a run stopped at a time limit keeps the seeds it finished
+            _write_json(dict(args=vars(args), runs=runs), args.json)
     return dict(args=vars(args), runs=runs)
+
+
+def _write_json(data: dict, path: str) -> None:
+    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+    with open(path, "w") as f:
+        json.dump(data, f)
+
+
+def _seed_budget(args, seed: int) -> float:
+    """Seconds per method for ``seed``: its entry of ``--seed-budgets`` (in seed order), else ``--budget``."""
+    given = getattr(args, "seed_budgets", None)
+    return float(given[seed - args.first_seed]) if given else float(args.budget)
+
+
+def at_time(data: dict, t: float) -> dict:
+    """The runs cut at ``t`` seconds: per seed whose budget reached ``t``, each method's best so far
+    at ``t`` (its budget curve, compilation included) and its rollouts by then. A method's
+    schedule does not depend on its budget, so a longer run's curve holds the shorter run."""
+    runs = []
+    for row in data["runs"]:
+        if row.get("budget", data["args"]["budget"]) < t:
+            continue
+        cut = dict(seed=row["seed"], budget=t)
+        for method in ("gradient", "random"):
+            if method in row:
+                r = dict(row[method])
+                wall = np.asarray(r["wall"])
+                within = wall <= t
+                r["final"] = float(np.asarray(r["best"])[within][-1]) if within.any() else float("nan")
+                r["rollouts_in_budget"] = int(np.asarray(r["rollouts"])[within][-1]) if within.any() else 0
+                cut[method] = r
+        runs.append(cut)
+    return dict(args=dict(data["args"], budget=t), runs=runs)
 
 
 def _label(args: dict) -> str:
@@ -255,7 +291,7 @@ def merge(paths: list[str]) -> dict:
     for d in datas[1:]:  # the gradient arm's settings from the file that ran it
         if "gradient" in d["args"].get("methods", ["gradient"]):
             args.update({k: v for k, v in d["args"].items() if k not in ("methods", "budget")})
-    args["budgets"] = sorted({d["args"]["budget"] for d in datas})
+    args["budgets"] = sorted({row.get("budget", d["args"]["budget"]) for d in datas for row in d["runs"]})
     return dict(args=args, runs=[rows[k] for k in sorted(rows)])
 
 
@@ -327,6 +363,15 @@ def main() -> None:
     p.add_argument("--seeds", type=int, default=5)
     p.add_argument("--first-seed", type=int, default=0, dest="first_seed", help="seeds first-seed, first-seed + 1, ...")
     p.add_argument("--budget", type=float, default=40.0, help="seconds per method and seed")
+    p.add_argument(
+        "--seed-budgets",
+        type=float,
+        nargs="+",
+        default=None,
+        dest="seed_budgets",
+        help="seconds per method for each seed in order (in place of --budget), e.g. 300 90 90",
+    )
+    p.add_argument("--at", type=float, nargs="+", default=None, help="print the table cut at each of these times (s)")
     p.add_argument("--steps", type=int, default=50, help="horizon (control steps)")
     p.add_argument("--starts", type=int, default=16)
     p.add_argument("--learning-rate", type=float, default=0.3, dest="learning_rate")
@@ -395,6 +440,10 @@ def main() -> None:
     unknown = set(args.methods) - {"gradient", "random"}
     if unknown:
         p.error(f"--methods: unknown {sorted(unknown)} (gradient, random)")
+    if args.seed_budgets:
+        if len(args.seed_budgets) != args.seeds:
+            p.error(f"--seed-budgets: {len(args.seed_budgets)} budgets for --seeds {args.seeds}")
+        args.budget = max(args.seed_budgets)  # the figure's line and the default table
     print(f"{platform.node()}: {os.cpu_count()} CPUs, JAX {jax.__version__} {jax.devices()[0].platform}", flush=True)
     if args.ablation:
         ablation(args)
@@ -408,13 +457,12 @@ def main() -> None:
     else:
         data = bench(args)
     if not args.replot:
-        os.makedirs(os.path.dirname(os.path.abspath(args.json)), exist_ok=True)
-        with open(args.json, "w") as f:
-            json.dump(data, f)
+        _write_json(data, args.json)
     csv = args.csv or os.path.splitext(args.json)[0] + ".csv"
     write_csv(data, csv)
     plot(data, args.out)
-    print(table(data))
+    for t in args.at or [data["args"]["budget"]]:
+        print(table(at_time(data, t)))
     print(f"wrote {args.out}, {args.json}, {csv} ({time.perf_counter() - t0:.0f} s)")
 
 

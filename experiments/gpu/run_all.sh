@@ -22,7 +22,8 @@
 #   commands    experiments/cold_warm.py: process wall time of `jvs run`, the 10,008-trial noisy map
 #               and `jvs worst-case` on the MJX arm, each with the compile cache cold, then warm -> commands.md
 #   certify     `jvs certify configs/certify_kinematic.yaml` as shipped (10,000 draws, six candidates,
-#               the scale sweep, the worst-case search, the required calibration), timed  -> certify.md
+#               the scale sweep, the worst-case search, the required calibration), timed with the
+#               compile cache cold, then warm                                        -> certify.md
 #   worst_case  experiments/worst_case_bench.py on the MJX arm (gradient search
 #               against margin-filtered random search, --compile-once), up to 3
 #               seeds, 70–90 s per method and seed (the MJX gradient compiles for
@@ -50,6 +51,11 @@
 #   JVS_GPU_STAGES  the stages to run, of: env kinematic profile map_cost mjx image noise_map kernels commands certify
 #                   worst_case
 #                   (default all)
+#   JVS_GPU_WC_SEED_BUDGETS  the worst case's seconds per method for each seed (e.g. "300 90 90":
+#                   seed 0 for 300 s, seeds 1 and 2 for 90 s; tables at 90 s and 300 s from the
+#                   budget curves), in place of the budget-derived seeds and seconds
+#   JVS_GPU_WC_METHODS  the worst case's methods (default gradient,random; one per call where
+#                   a call's 10 minutes would not hold both)
 #   JVS_GPU_SMOKE=1 every stage at a tiny size, with no limit of its own but the total budget (the
 #                   worst case on the kinematic plant: the MJX arm's gradient compiles for minutes
 #                   on a CPU): checks the stages on a CPU, one at a time there, e.g.
@@ -151,7 +157,7 @@ else
     MAPCOST=(--per-cell 278 --block 2048 --chunk 10008)
     SETS=(--trials 200)
     MAP=()
-    WC=(--steps 50 --batch 4096 --starts 256 --screen 4096 --screen-batch 4096 --proxy auto --ascent-share 0.3 --scales 8)
+    WC=(--steps 50 --batch 4096 --starts 256 --screen 4096 --screen-batch 4096 --proxy auto --ascent-share 0.15 --scales 8)
     WC_SEEDS=3
     WC_PLANT=(--set plant.kind=mjx_arm)
     # the MJX arm's gradient compiles for ~52 s on an H100: a budget below that leaves it no result
@@ -220,16 +226,23 @@ if want commands; then
     stage commands 300 commands.md "$PY" experiments/cold_warm.py "${CMDS[@]}"
 fi
 if want certify; then
+    # twice, each into a fresh folder: the compile cache cold (a folder of its own), then warm
     certify_timed() {
-        local t0=$SECONDS
-        "$PY" -m jvs.cli certify configs/certify_kinematic.yaml "$@" --out /tmp/jvs_certify --force 2>/tmp/jvs_certify.err
+        local t0=$SECONDS which=$1
+        shift
+        local out=/tmp/jvs_certify_$which
+        rm -rf "$out"
+        JVS_CACHE_DIR=/tmp/jvs_certify_cache "$PY" -m jvs.cli certify configs/certify_kinematic.yaml "$@" --out "$out" \
+            2>"$out.err"
         local rc=$?
-        grep -E "certificate: " /tmp/jvs_certify.err | tail -2
-        echo "jvs certify configs/certify_kinematic.yaml $*: exit $rc, $((SECONDS - t0)) s wall"
-        [ -f /tmp/jvs_certify/summary.json ] && "$PY" -c "import json; s = json.load(open('/tmp/jvs_certify/summary.json')); print(s['verdict'])"
+        grep "jvs certify: " "$out.err" | tail -150
+        echo "jvs certify configs/certify_kinematic.yaml $* ($which cache): exit $rc, $((SECONDS - t0)) s wall"
+        [ -f "$out/summary.json" ] && "$PY" -c "import json; s = json.load(open('$out/summary.json')); print(s['verdict'])"
     }
     export -f certify_timed
-    stage certify 400 certify.md bash -c 'certify_timed "$@"' _ "${CERT[@]}"
+    rm -rf /tmp/jvs_certify_cache
+    stage certify_cold 300 certify.md bash -c 'certify_timed cold "$@"' _ "${CERT[@]}"
+    stage certify_warm 200 certify.md bash -c 'certify_timed warm "$@"' _ "${CERT[@]}"
 fi
 
 if want kernels; then  # the check last but the worst case: Triton compiles the F kernel for minutes
@@ -246,8 +259,15 @@ while ((seeds > 1 && (left - 40) / (2 * seeds) < WC_PER_MIN)); do
 done
 per=$(((left - 40) / (2 * seeds)))
 ((per > WC_PER_MAX)) && per=$WC_PER_MAX
+WC_METHODS=${JVS_GPU_WC_METHODS:-gradient,random}
 if ! want worst_case; then
     :
+elif [ -n "${JVS_GPU_WC_SEED_BUDGETS:-}" ]; then
+    read -r -a budgets <<<"$JVS_GPU_WC_SEED_BUDGETS"
+    tag=${WC_METHODS//,/_}
+    stage worst_case "$left" - "$PY" experiments/worst_case_bench.py --seeds "${#budgets[@]}" "${WC[@]}" \
+        --seed-budgets "${budgets[@]}" --at 90 300 --methods "$WC_METHODS" --compile-once "${WC_PLANT[@]}" \
+        --out "$OUT/worst_case_$tag.png" --json "$OUT/worst_case_$tag.json"
 elif ((per < WC_PER_MIN)); then
     note "=== worst_case skipped: $left s left, under $WC_PER_MIN s per method for one seed"
 else
