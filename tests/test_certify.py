@@ -395,6 +395,49 @@ def test_bisect_brackets_the_crossing():
     assert bad["low"] is None and [p["scale"] for p in bad["points"]] == [1 / 16, 0.25, 1.0]
 
 
+def test_lockstep_runs_bisections_side_by_side():
+    """Bisections in lockstep: each round asks every running search for its next scale at once,
+    and each search ends where it ends alone, with the same points."""
+    from jvs.app.studies.certify import required
+
+    crossings = {"a": 3.0, "b": 0.4, "c": 20.0}  # certified exactly below each group's crossing
+    share_at = lambda key, s: run.share(1000 if s < crossings[key] else 900, 1000)  # noqa: E731
+    alone = {
+        key: required.bisect(lambda s, key=key: share_at(key, s), {1.0: share_at(key, 1.0)}, 6, 1.2, (1 / 16, 16))
+        for key in crossings
+    }
+    rounds, ended = [], []
+
+    def evaluate(asked):
+        rounds.append(dict(asked))
+        return {key: share_at(key, s) for key, s in asked.items()}
+
+    searches = {key: required.bisection({1.0: share_at(key, 1.0)}, 6, 1.2, (1 / 16, 16)) for key in crossings}
+    got = required.lockstep(searches, evaluate, lambda key, found: ended.append(key))
+    assert got == alone and list(got) == list(crossings) and sorted(ended) == sorted(crossings)
+    assert rounds[0] == {"a": 4.0, "b": 0.25, "c": 4.0}  # every search's first point in one round
+    assert len(rounds) == max(f["new_points"] for f in alone.values())  # a round per point of the longest
+    assert alone["c"]["high"] is None and alone["b"]["low"] is not None  # c passes up to 16; b brackets 0.4
+
+
+def test_scale_points_share_the_main_runs_queues(made):
+    """The scale sweep's draws run in the main run's queues; a draw's result is that of the same
+    draws run on their own."""
+    from jvs.app.studies.certify import draws as cdraws
+
+    study, rep, _ = made
+    dt = jnp.float32
+    ll = loops.loop_for("ibvs", 0.0, 150, 0.04, 4, True, 20)
+    ll = ll._replace(control=loops.control_section(ll.law, loops.setup_law(study, ll, dt)[1].scene))
+    setup = loops.setup_law(study, ll, dt)[1]
+    z = calibfiles.standard_normals(N, SEED, calibfiles.normals_width(study.camera))
+    d16 = cdraws.group_draws(study, z, None, 16.0)
+    trials = cdraws.make_trials(study, d16, cdraws.draw_starts(study, setup.scene, d16, dt), setup.gains, dt)
+    alone = cdraws.run_draws(setup.plant, setup.scene, loops.true_cameras(study, d16, dt), trials, ll.loop, N, None, 1)
+    for k, v in alone.items():
+        np.testing.assert_array_equal(rep.arrays["draws.npz"][f"ibvs.scale_16.{k}"], v, err_msg=k)
+
+
 def test_group_draws_scale_one_group(made):
     """A group's scale multiplies that group's deviations only; no group is the uniform scale."""
     from jvs.app.studies.certify import draws as cdraws

@@ -148,6 +148,22 @@ def run_draws(plant, scene, true, trials, cfg, block: int, progress=None, worker
     return {k: m[k] for k in ("outcome", "steps", "rot_err_deg", "trans_err_mm")}
 
 
+def run_parts(plant, scene, parts, cfg, block: int, progress=None, workers="auto") -> list[dict]:
+    """:func:`run_draws` of several sets of draws in one sweep: ``parts`` is a list of
+    ``(true, trials)`` (each as for :func:`run_draws`), run as one set of queues, so the sets
+    share the queues' slots and their idle tails; returns each part's results in order. A
+    draw's result does not depend on the draws it shares a queue with (the runner's results are
+    bitwise independent of chunking and slot order)."""
+    sizes = [int(true["a"].shape[0]) for true, _ in parts]
+    join = lambda *xs: jnp.concatenate(xs) if len(xs) > 1 else xs[0]  # noqa: E731
+    true = jax.tree.map(join, *[t for t, _ in parts])
+    trials = jax.tree.map(join, *[tr for _, tr in parts])
+    res = run_draws(plant, scene, true, trials, cfg, block, progress, workers)
+    cuts = np.cumsum(sizes)[:-1]
+    split = {k: np.split(np.asarray(v), cuts) for k, v in res.items()}
+    return [{k: split[k][i] for k in res} for i in range(len(parts))]
+
+
 @jax.jit
 def theorem1_margins(a_true, a_est, r_tilde):
     """(n,) Theorem 1's margin λmin(sym(R̃Ã)) of n draws (the belief ``a_est`` shared)."""

@@ -53,28 +53,18 @@ def bracket(tried: dict[float, dict]) -> tuple[float | None, float | None]:
     return (max(ok) if ok else None), high
 
 
-def bisect(
-    evaluate: Callable[[float], dict],
-    known: dict[float, dict],
-    points: int,
-    resolution: float,
-    scale_range: tuple[float, float],
-) -> dict:
-    """The crossing of the target by geometric bisection.
+def bisection(known: dict[float, dict], points: int, resolution: float, scale_range: tuple[float, float]):
+    """The crossing of the target by geometric bisection, as a generator: it yields each scale s
+    to run and is sent that scale's share (a :func:`jvs.app.studies.certify.run.share` dict:
+    ``k``, ``n``, ``share``, ``wilson_low``, ``wilson_high``); its return value is the result
+    (:func:`bisect`). Several bisections can so run side by side, their points of one round in one
+    sweep (:func:`lockstep`).
 
     Args:
-      evaluate: ``evaluate(s) -> share`` (a :func:`jvs.app.studies.certify.run.share` dict: ``k``,
-        ``n``, ``share``, ``wilson_low``, ``wilson_high``) of scale s.
       known: scale -> share already run (at least s = 1).
       points: the most new scale points to run.
       resolution: stop when high / low is at most this.
       scale_range: (smallest, largest) scale to try.
-
-    Returns:
-      ``low`` (the largest certified scale below ``high``; None: not even the smallest tried),
-      ``high`` (the smallest failing scale; None: every scale tried passes), ``resolved`` (the
-      bracket's ratio is within ``resolution``), ``points`` (every scale tried, sorted, with its
-      share) and ``new_points`` (how many were run here).
     """
     tried = dict(known)
     lo_lim, hi_lim = scale_range
@@ -95,7 +85,7 @@ def bisect(
             if bottom <= lo_lim:
                 break
             s = max(bottom / STEP, lo_lim)
-        tried[s] = evaluate(s)
+        tried[s] = yield s
         runs += 1
     lo, hi = bracket(tried)
     return dict(
@@ -106,6 +96,54 @@ def bisect(
         points=[dict(scale=s, **tried[s]) for s in sorted(tried)],
         new_points=runs,
     )
+
+
+def lockstep(searches: dict, evaluate: Callable[[dict], dict], done: Callable | None = None) -> dict:
+    """Run generators of :func:`bisection` side by side: each round, ``evaluate({key: s, ...})``
+    gets the next scale of every search still running and returns ``{key: share, ...}``;
+    ``done(key, result)`` is called as each search ends. Returns ``{key: result}`` in the order
+    of ``searches``."""
+    results, pending = {}, {}
+
+    def advance(key, value=None, first=False):
+        try:
+            pending[key] = next(searches[key]) if first else searches[key].send(value)
+        except StopIteration as stop:
+            results[key] = stop.value
+            if done is not None:
+                done(key, stop.value)
+
+    for key in searches:
+        advance(key, first=True)
+    while pending:
+        asked, shares = dict(pending), evaluate(dict(pending))
+        pending.clear()
+        for key in asked:
+            advance(key, shares[key])
+    return {key: results[key] for key in searches}
+
+
+def bisect(
+    evaluate: Callable[[float], dict],
+    known: dict[float, dict],
+    points: int,
+    resolution: float,
+    scale_range: tuple[float, float],
+) -> dict:
+    """The crossing of the target by geometric bisection (:func:`bisection`), one point at a time.
+
+    Args:
+      evaluate: ``evaluate(s) -> share`` of scale s.
+      known, points, resolution, scale_range: as for :func:`bisection`.
+
+    Returns:
+      ``low`` (the largest certified scale below ``high``; None: not even the smallest tried),
+      ``high`` (the smallest failing scale; None: every scale tried passes), ``resolved`` (the
+      bracket's ratio is within ``resolution``), ``points`` (every scale tried, sorted, with its
+      share) and ``new_points`` (how many were run here).
+    """
+    search = bisection(known, points, resolution, scale_range)
+    return lockstep({0: search}, lambda asked: {0: evaluate(asked[0])})[0]
 
 
 def stated_sigmas(study: Study, group: str | None) -> dict[str, tuple[float, str]]:

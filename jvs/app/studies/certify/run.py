@@ -13,7 +13,7 @@ import numpy as np
 
 from jvs import outcomes, runtime
 from jvs.app import calibfiles, report
-from jvs.app.studies.certify.draws import draw_starts, group_draws, make_trials, run_draws, theorem1_margins
+from jvs.app.studies.certify.draws import draw_starts, group_draws, make_trials, run_parts, theorem1_margins
 from jvs.app.studies.certify.loops import (
     LawLoop,
     applicable,
@@ -25,7 +25,7 @@ from jvs.app.studies.certify.loops import (
     true_cameras,
 )
 from jvs.app.studies.certify.page import draw_figures, draws_table, figure_file, html_page, markdown
-from jvs.app.studies.certify.required import bisect, groups_of, stated_sigmas
+from jvs.app.studies.certify.required import bisection, groups_of, lockstep, stated_sigmas
 from jvs.app.studies.certify.schema import GROUPS, TARGET_SHARE, Study, StudyError, block_size, study_dict
 from jvs.app.studies.certify.worst import search_worst
 from jvs.batch import execution, stats
@@ -279,17 +279,21 @@ def certify(study: Study, progress: Callable[[str], None] | None = None, command
         planned += mr * ((mr < s.draws) + (1 + len(groups_of(study))) * rq.points)
     clock = Progress(planned, say, "certificate: ", unit="rollout")
 
-    def run_scaled(name: str, group: str | None, sc: float, n: int, label: str) -> dict:
-        """The first ``n`` standard normals with ``group``'s σ (None: every σ) × ``sc``, each from a
-        start its own true camera sees the target from, run by law ``name``."""
-        ll, setup = laws[name], setups[name]
+    def scaled_part(name: str, group: str | None, sc: float, n: int) -> tuple:
+        """``(true, trials)`` of the first ``n`` standard normals with ``group``'s σ (None: every σ)
+        × ``sc``, each from a start its own true camera sees the target from, for law ``name``.
+        Raises ValueError where the scale leaves no pinhole camera (a focal length ≤ 0)."""
+        setup = setups[name]
         d_s = group_draws(study, z[:n], group, sc)
         tr = make_trials(study, d_s, draw_starts(study, setup.scene, d_s, dtype), setup.gains, dtype)
-        say(f"{label}: {n} draws")
-        return run_draws(
-            setup.plant, setup.scene, true_cameras(study, d_s, dtype), tr, ll.loop, block, clock, s.workers
-        )
+        return true_cameras(study, d_s, dtype), tr
 
+    def run_all(name: str, parts: list) -> list[dict]:
+        """Law ``name`` over every ``(true, trials)`` of ``parts`` in one sweep (:func:`run_parts`)."""
+        setup = setups[name]
+        return run_parts(setup.plant, setup.scene, parts, laws[name].loop, block, clock, s.workers)
+
+    others = [sc for sc in s.scales if sc != 1.0]  # the sweep's scales but the stated one
     for name, ll in laws.items():
         cfg, setup = setup_law(study, ll, dtype)
         ll = ll._replace(control=control_section(ll.law, setup.scene))
@@ -305,23 +309,24 @@ def certify(study: Study, progress: Callable[[str], None] | None = None, command
             )
             summary["starts_visible"] = stats.share(np.asarray(starts.visible, bool)).value
         trials = make_trials(study, draws, starts, setup.gains, dtype)
+        sweep_note = f" and {m} at each of {', '.join(f'{sc:g}σ' for sc in others)}" if others else ""
         say(
-            f"{name} ({ll.law}): {s.draws} draws of ≤ {ll.loop.max_steps} steps on the {study.plant.kind} plant (compiling first)"
+            f"{name} ({ll.law}): {s.draws} draws{sweep_note}, each of ≤ {ll.loop.max_steps} steps on the "
+            f"{study.plant.kind} plant, in one sweep (compiling first)"
         )
-        res = run_draws(
-            setup.plant, setup.scene, true_cameras(study, draws, dtype), trials, ll.loop, block, clock, s.workers
-        )
+        # the stated uncertainty's draws and the scale sweep's (the first scale_draws normals and
+        # starts, every σ times the scale) share the queues
+        parts = [(true_cameras(study, draws, dtype), trials), *(scaled_part(name, None, sc, m) for sc in others)]
+        res, *scaled = run_all(name, parts)
         results[name] = res
         for k, v in res.items():
             arrays[f"{name}.{k}"] = v
         st = law_stats(study, res, s.dt)
         # the scale sweep: the first scale_draws normals and starts, every σ times the scale
         rows = []
+        by_scale = dict(zip(others, scaled))
         for sc in s.scales:
-            if sc == 1.0:  # the stated uncertainty: every draw of the main run
-                sub = res
-            else:
-                sub = run_scaled(name, None, sc, m, f"{name} at {sc:g}σ")
+            sub = res if sc == 1.0 else by_scale[sc]  # scale 1: every draw of the main run
             w = law_stats(study, sub, s.dt)["within_tolerance"]
             rows.append(dict(scale=sc, **w))
             for k, v in sub.items():
@@ -368,35 +373,45 @@ def certify(study: Study, progress: Callable[[str], None] | None = None, command
         base = (
             results[best]
             if mr == s.draws
-            else _keep(
-                arrays, f"{best}.required.all_1", run_scaled(best, None, 1.0, mr, f"{best}: required calibration at 1σ")
-            )
+            else _keep(arrays, f"{best}.required.all_1", run_all(best, [scaled_part(best, None, 1.0, mr)])[0])
         )
         one = law_stats(study, base, s.dt)["within_tolerance"]
         sweep = {r["scale"]: {k: r[k] for k in one} for r in summary["laws"][best]["scales"]} if mr == m else {}
         req: dict = dict(law=best, draws=mr, target=TARGET_SHARE, groups={})
-        for group in [None, *groups_of(study)]:
-            tag = group or "all"
 
-            def evaluate(sc, group=group, tag=tag):
+        def evaluate(asked: dict) -> dict:
+            """The round's point of every group still bisecting (``{group: scale}``) in one sweep."""
+            out, parts, keys = {}, [], []
+            for group, sc in asked.items():
                 try:
-                    res_g = run_scaled(
-                        best, group, sc, mr, f"{best}: required calibration, {GROUPS.get(tag, 'every σ')} × {sc:.3g}"
-                    )
+                    parts.append(scaled_part(best, group, sc, mr))
+                    keys.append(group)
                 except ValueError as e:  # no pinhole camera at this scale (a focal length ≤ 0): it fails
                     clock.total -= mr
-                    return dict(share(0, mr), invalid=str(e))
-                _keep(arrays, f"{best}.required.{tag}_{sc:.6g}", res_g)
-                return law_stats(study, res_g, s.dt)["within_tolerance"]
+                    out[group] = dict(share(0, mr), invalid=str(e))
+            if not parts:
+                return out
+            say(
+                f"{best}: required calibration, "
+                + ", ".join(f"{GROUPS.get(g or 'all', 'every σ')} × {asked[g]:.3g}" for g in keys)
+            )
+            for group, res_g in zip(keys, run_all(best, parts)):
+                _keep(arrays, f"{best}.required.{group or 'all'}_{asked[group]:.6g}", res_g)
+                out[group] = law_stats(study, res_g, s.dt)["within_tolerance"]
+            return out
 
-            known = {**(sweep if group is None else {}), 1.0: one}
-            found = bisect(evaluate, known, rq.points, rq.resolution, rq.range)
-            clock.total -= (rq.points - found["new_points"]) * mr  # the points the bisection did not need
+        def done(group, found):  # the points the bisection did not need leave the plan
+            clock.total -= (rq.points - found["new_points"]) * mr
+
+        searches = {
+            group: bisection({**(sweep if group is None else {}), 1.0: one}, rq.points, rq.resolution, rq.range)
+            for group in [None, *groups_of(study)]
+        }
+        found_all = lockstep(searches, evaluate, done)
+        for group, found in found_all.items():
             found["stated_sigma"] = stated_sigmas(study, group)
-            if group is None:
-                req["overall"] = found
-            else:
-                req["groups"][group] = found
+        req["overall"] = found_all.pop(None)
+        req["groups"] = {g: found_all[g] for g in groups_of(study)}
         # improve first the group that tolerates the least scaling
         req["order"] = sorted(req["groups"], key=lambda g: req["groups"][g]["low"] or 0.0)
         summary["required"] = req
