@@ -147,3 +147,53 @@ def test_workers_keep_the_parents_cache_bound(scene, trials, tmp_path):
     entries = [f for f in files if f.endswith("-cache")]
     assert entries
     assert [f for f in entries if f[: -len("-cache")] + "-atime" not in files] == []
+
+
+def test_a_worker_ends_with_its_parent(tmp_path):
+    """A worker whose parent is killed outright (no exit handler runs) ends too, even while it
+    computes (it would otherwise run its job to the end): the parent-death signal of
+    execution._end_with_parent."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    pid_file = tmp_path / "worker.pid"
+    worker = (
+        "import os, sys, time\n"
+        "from jvs.batch.execution import _end_with_parent\n"
+        "_end_with_parent(os.getppid())\n"
+        f"open({str(pid_file)!r}, 'w').write(str(os.getpid()))\n"
+        "while True: sum(range(10000))\n"  # busy, as inside a job
+    )
+    parent = subprocess.Popen(
+        [
+            sys.executable,
+            "-c",
+            f"import subprocess, sys, time\nsubprocess.Popen([sys.executable, '-c', {worker!r}])\ntime.sleep(600)",
+        ]
+    )
+    try:
+        deadline = time.monotonic() + 60
+        while not pid_file.exists() or not pid_file.read_text():
+            assert time.monotonic() < deadline, "the worker did not start"
+            time.sleep(0.1)
+        child = int(pid_file.read_text())
+        os.kill(child, 0)  # running
+        parent.send_signal(signal.SIGKILL)
+        parent.wait()
+        deadline = time.monotonic() + 10
+        while time.monotonic() < deadline:
+            try:
+                os.kill(child, 0)
+            except ProcessLookupError:
+                break
+            with open(f"/proc/{child}/stat") as f:  # a zombie waiting for its reaper has ended
+                if f.read().split(")")[-1].split()[0] == "Z":
+                    break
+            time.sleep(0.1)
+        else:
+            os.kill(child, signal.SIGKILL)
+            raise AssertionError("the worker outlived its parent by 10 s")
+    finally:
+        parent.kill()

@@ -35,6 +35,7 @@ import dataclasses
 import json
 import os
 import signal
+import sys
 import time
 import traceback
 from collections.abc import Callable
@@ -62,6 +63,8 @@ SETTINGS = (
     "jax_persistent_cache_min_compile_time_secs",
     "jax_persistent_cache_min_entry_size_bytes",
 )
+#: ``prctl`` option: the signal a process gets when its parent ends (linux/prctl.h)
+PR_SET_PDEATHSIG = 1
 #: seconds a worker has to end after an interrupt before it is terminated
 STOP_WAIT_S = 5.0
 #: ``"auto"`` starts workers only for a sweep whose every share holds this many blocks: a smaller
@@ -172,9 +175,29 @@ class _Relay:
         self.conn.send(("chunk", i, data))
 
 
-def _serve(conn, settings: tuple, threefry: bool) -> None:
+def _end_with_parent(parent: int) -> None:
+    """Have the kernel end this worker when its parent ends (Linux ``PR_SET_PDEATHSIG``), so a
+    parent killed outright (SIGTERM, SIGKILL: no exit handler runs) leaves no worker computing on;
+    a dead pool is replaced on next use (:func:`_pool`). Elsewhere, or where ``prctl`` is not
+    found, workers end at their next message instead."""
+    if not sys.platform.startswith("linux"):
+        return
+    try:
+        import ctypes
+
+        ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
+    except (OSError, AttributeError):
+        return
+    if os.getppid() != parent:  # the parent ended before the signal was asked for
+        os._exit(1)
+
+
+def _serve(conn, settings: tuple, threefry: bool, parent: int | None = None) -> None:
     """A worker process: apply the parent's settings, then run the jobs that come down ``conn``
-    (``(job, out_dir)``; None ends it), sending each job's events and metrics back."""
+    (``(job, out_dir)``; None ends it), sending each job's events and metrics back. ``parent``:
+    the parent's pid, whose end ends this worker (:func:`_end_with_parent`)."""
+    if parent is not None:
+        _end_with_parent(parent)
     for name, value in settings:
         jax.config.update(name, value)
     if threefry:
@@ -213,7 +236,7 @@ class _Pool:
         try:
             for w in range(count):
                 here, there = context.Pipe(duplex=True)
-                proc = context.Process(target=_serve, args=(there, settings, threefry), daemon=True)
+                proc = context.Process(target=_serve, args=(there, settings, threefry, os.getpid()), daemon=True)
                 os.sched_setaffinity(0, {cpus[w % len(cpus)]})  # inherited by the process started now
                 try:
                     proc.start()
