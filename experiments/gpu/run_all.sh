@@ -56,6 +56,7 @@
 #                   budget curves), in place of the budget-derived seeds and seconds
 #   JVS_GPU_WC_METHODS  the worst case's methods (default gradient,random; one per call where
 #                   a call's 10 minutes would not hold both)
+#   JVS_GPU_COMMANDS  the commands stage's commands (default "run map10k worst_case_mjx")
 #   JVS_GPU_SMOKE=1 every stage at a tiny size, with no limit of its own but the total budget (the
 #                   worst case on the kinematic plant: the MJX arm's gradient compiles for minutes
 #                   on a CPU): checks the stages on a CPU, one at a time there, e.g.
@@ -163,7 +164,7 @@ else
     # the MJX arm's gradient compiles for ~52 s on an H100: a budget below that leaves it no result
     WC_PER_MIN=70
     WC_PER_MAX=90
-    CMDS=(--only run map10k worst_case_mjx)
+    read -r -a CMDS <<<"--only ${JVS_GPU_COMMANDS:-run map10k worst_case_mjx}"
     CERT=()
 fi
 
