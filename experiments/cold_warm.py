@@ -9,7 +9,9 @@ the main thread, into what it was doing: Python imports (every import, the lazy 
 phase included), tracing, lowering and compiling (JAX's own compile events, cache hits
 included), and the rest of each phase of the command (config, setup, sampling, the sweep's
 run: its execution, the report). Spans nest; a second belongs to the innermost of them, in the
-order imports, compile, lowering, tracing, phase. ``--exported`` runs the sweep's runner through
+order imports, compile, lowering, tracing, phase; the time outside the command (the
+interpreter's start and exit, which the instrumented process ends as ``jvs`` does) is a row of
+its own. ``--exported`` runs the sweep's runner through
 :mod:`jvs.batch.exported` (its traced program in the cache folder too) to see what that saves.
 
 python experiments/cold_warm.py [--only run map worst_case_mjx] [--breakdown] [--exported] [--overrides K=V ...]
@@ -289,7 +291,8 @@ def runner_table(overrides: list[str], execute: bool) -> str:
 def breakdown(spans_file: str, process_s: float) -> list[tuple[str, dict[str, float]]]:
     """Rows (phase, {column: seconds}) of an instrumented run: every second of the main thread
     given to the innermost span covering it (imports, then compile, lower, trace, then the
-    innermost phase); ``interpreter start`` is the process wall time before the child's clock."""
+    innermost phase); ``interpreter start and exit`` is the process wall time outside the
+    child's clock (the interpreter's start, and its exit once the command has returned)."""
     with open(spans_file) as fh:
         data = json.load(fh)
     rank = {"import": 0, "compile": 1, "lower": 2, "trace": 3}
@@ -305,7 +308,12 @@ def breakdown(spans_file: str, process_s: float) -> list[tuple[str, dict[str, fl
         phase = min(phases, key=lambda s: s[3] - s[2])[0] if phases else "imports before main"
         column = min((s[1] for s in work), key=rank.__getitem__) if work else "rest"
         rows.setdefault(phase, dict.fromkeys(COLUMNS, 0.0))[column] += b - a
-    out = [("interpreter start", dict.fromkeys(COLUMNS, 0.0) | {"rest": process_s - (data["end"] - data["start"])})]
+    out = [
+        (
+            "interpreter start and exit",
+            dict.fromkeys(COLUMNS, 0.0) | {"rest": process_s - (data["end"] - data["start"])},
+        )
+    ]
     order = ["imports before main"] + [p[0] for p in PHASES]
     return out + [(p, rows[p]) for p in order if p in rows]
 
@@ -364,5 +372,8 @@ if __name__ == "__main__":
     if len(sys.argv) > 1 and sys.argv[1] == "--child":
         rest = sys.argv[2:]
         use_exported = "--exported" in rest[: rest.index("--")]
-        sys.exit(_child(rest[0], rest[rest.index("--") + 1 :], use_exported))
+        child_status = _child(rest[0], rest[rest.index("--") + 1 :], use_exported)
+        import jvs.cli
+
+        getattr(jvs.cli, "_end", sys.exit)(child_status)  # the process ends as `jvs` ends it
     main()

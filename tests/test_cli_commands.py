@@ -188,3 +188,41 @@ def test_config_prints_the_resolved_config(tmp_path, capsys):
 def test_python_m_jvs_cli_is_the_jvs_command():
     r = subprocess.run([sys.executable, "-m", "jvs.cli", "--version"], capture_output=True, text=True, timeout=120)
     assert r.returncode == 0 and r.stdout.startswith("jvs "), (r.stdout, r.stderr)
+
+
+def test_the_command_ends_after_its_threads_exit_handlers_and_output(tmp_path):
+    """entry() skips the interpreter's teardown but not what comes before it: a thread that is not
+    a daemon is waited for, every atexit handler runs, all the output arrives, the status is kept."""
+    marks = tmp_path / "marks.txt"
+    script = f"""
+import atexit, sys, threading, time
+from jvs import cli
+def late():
+    time.sleep(0.3)
+    open({str(marks)!r}, "a").write("thread\\n")
+atexit.register(lambda: open({str(marks)!r}, "a").write("atexit\\n"))
+threading.Thread(target=late).start()
+sys.argv = ["jvs"] + sys.argv[1:]
+cli.entry()
+"""
+    r = subprocess.run(
+        [sys.executable, "-c", script, "config", "--for", "sweep"], capture_output=True, text=True, timeout=300
+    )
+    assert r.returncode == 0, r.stderr
+    assert yaml.safe_load(r.stdout)["command"] == "sweep"  # the whole config, flushed
+    assert marks.read_text() == "thread\natexit\n"
+    bad = subprocess.run(
+        [sys.executable, "-c", script, "config", str(tmp_path / "missing.yaml")],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert bad.returncode == 2 and "jvs config: error:" in bad.stderr
+
+
+def test_import_of_jvs_cli_leaves_matplotlib_and_scipy_unimported():
+    """The figures' and the report's heavier modules load where they are used (a sweep imports them
+    while its trials run), not when the command starts."""
+    code = "import sys, jvs.cli; print(sorted(m for m in ('matplotlib', 'scipy', 'mujoco') if m in sys.modules))"
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0 and r.stdout.strip() == "[]", (r.stdout, r.stderr)

@@ -80,3 +80,50 @@ def test_outcome_rows_split_the_first_image_from_transit():
     assert f"| {names[outcomes.UNREACHABLE]} | 1 | 1 | 2 |" in rows
     assert f"| {names[outcomes.CONVERGED]} | 0 | 2 | 2 |" in rows and len(rows) == 5
     assert split[names[outcomes.TIMEOUT]] == dict(at_step_0=0, in_transit=1)
+
+
+def test_check_size_counts_the_bytes_of_drawn_trials(monkeypatch):
+    """The size check reads the per-trial bytes from the shapes of two trials (nothing drawn): the
+    bytes of two trials that :func:`jvs.batch.sampling.sample` does draw, parameters included."""
+    import pytest
+
+    from jvs import loop
+    from jvs.app import factory
+    from jvs.batch import sweep as sweep_mod
+
+    dist = sampling.TrialDistribution(noise_px=0.5, r_tilde_deg=(0.0, 30.0))
+    cfg = cfgmod.Config(sweep=cfgmod.SweepConfig(n_trials=1000, seed=4, distribution=dist))
+    setup = factory.Setup(scene=loop.default_scene(), plant=None, gains=None, loop=None)
+    trials, params = sampling.sample(dist, setup.scene, 2, seed=4)
+    per = sum(np.asarray(x).nbytes for x in jax.tree.leaves(trials)) / 2 + sum(v.nbytes for v in params.values()) / 2
+    each = study.DRAW_FACTOR * per + study.PER_TRIAL_OUTPUT_BYTES
+    monkeypatch.setattr(sweep_mod, "free_bytes", lambda device=None: int(1000 * each) - 1)
+    monkeypatch.setattr(sweep_mod, "host_free_bytes", lambda: None)
+    with pytest.raises(cfgmod.ConfigError, match=rf"^sweep.n_trials: 1000 trials need .* \({each:.0f} bytes each\)"):
+        study.check_size(cfg, setup)
+    monkeypatch.setattr(sweep_mod, "free_bytes", lambda device=None: int(1000 * each) + 1)
+    study.check_size(cfg, setup)  # fits: no error
+
+
+def test_draws_are_the_sampled_trials_and_trace_to_their_shapes():
+    """:func:`jvs.batch.sampling.draws` is what ``sample`` returns (bitwise), as JAX arrays, and
+    ``jax.eval_shape`` of it gives the same shapes and dtypes."""
+    from jvs import loop
+
+    dist = sampling.TrialDistribution(focal_scale_x=(0.5, 2.0), noise_px=0.5, r_tilde_deg=(0.0, 30.0))
+    scene = loop.default_scene()
+    trials, params = sampling.sample(dist, scene, 5, seed=2)
+    drawn, scalars = sampling.draws(dist, scene, 5, seed=2)
+    shapes = jax.eval_shape(lambda: sampling.draws(dist, scene, 5, seed=2))
+    assert list(scalars) == list(params) == list(sampling.PARAMS)
+    for a, b, s in zip(jax.tree.leaves((trials, params)), jax.tree.leaves((drawn, scalars)), jax.tree.leaves(shapes)):
+        assert isinstance(b, jax.Array) and np.asarray(a).tobytes() == np.asarray(b).tobytes()
+        assert (s.shape, s.dtype) == (np.shape(a), np.asarray(a).dtype)
+
+
+def test_import_in_background_loads_modules_and_keeps_failures_quiet():
+    import sys
+
+    thread = study.import_in_background(["jvs.app.plotting", "jvs_no_such_module"])
+    thread.join(timeout=120)
+    assert not thread.is_alive() and "jvs.app.plotting" in sys.modules and "jvs_no_such_module" not in sys.modules

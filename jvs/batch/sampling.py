@@ -334,6 +334,21 @@ def sample(
     Example:
       >>> trials, params = sample(TrialDistribution(r_tilde_deg=(0, 60)), default_scene(), 1000)
     """
+    trials, scalars = draws(dist, scene, n, seed, gains, overrides)
+    return trials, {k: np.asarray(v) for k, v in scalars.items()}
+
+
+def draws(
+    dist: TrialDistribution,
+    scene: Scene,
+    n: int,
+    seed: int = 0,
+    gains: control.Gains | None = None,
+    overrides: dict | None = None,
+) -> tuple[Trial, dict[str, jax.Array]]:
+    """What :func:`sample` draws, every named scalar as an (n,) JAX array: without overrides it is
+    traceable, so ``jax.eval_shape`` of it gives every shape and dtype without drawing anything.
+    Same arguments, same trials (the same operations, dispatched one by one)."""
     if not isinstance(dist, TrialDistribution):
         raise ValueError(f"dist must be a TrialDistribution, got {type(dist).__name__}")
     _check_seed_n(seed, n)
@@ -362,8 +377,7 @@ def sample(
     if scene.true_lens is not None:  # the draws err in A_est and the mount, not in the lens: believed as true
         lens_est = jax.tree.map(lambda c: jnp.broadcast_to(c, (n,)), scene.true_lens)
         trials = dataclasses.replace(trials, lens_est=lens_est)
-    params = {k: np.asarray(v) for k, v in scalars.items()}
-    return trials, {k: params[k] for k in PARAMS}
+    return trials, {k: scalars[k] for k in PARAMS}
 
 
 def _check_override_values(fixed):

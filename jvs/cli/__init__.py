@@ -114,8 +114,15 @@ def main(argv=None) -> int:
 
 def entry() -> None:
     """The ``jvs`` executable (and ``python -m jvs.cli``): :func:`main`, then the process ends with
-    its status. After an interrupt it ends at once: the interrupt may land while XLA compiles on
-    its own threads, and tearing the interpreter down under them can crash it (SIGSEGV)."""
+    its status.
+
+    After an interrupt it ends at once: the interrupt may land while XLA compiles on its own
+    threads, and tearing the interpreter down under them can crash it (SIGSEGV). Otherwise it ends
+    as the interpreter would, less its teardown: the other threads are waited for, the exit
+    handlers run (JAX's among them, pools and temporary files closed), the output is flushed, and
+    the process exits without freeing every module, traced program and array one by one (about a
+    second after a sweep). Under a profiler or a tracer (``python -m cProfile``, coverage) it
+    exits as usual, so that they report."""
     import os
 
     status = main()
@@ -123,7 +130,29 @@ def entry() -> None:
         sys.stdout.flush()
         sys.stderr.flush()
         os._exit(status)
-    sys.exit(status)
+    if sys.getprofile() is not None or sys.gettrace() is not None:
+        sys.exit(status)
+    _end(status)
+
+
+def _end(status: int) -> None:
+    """End the process with ``status`` after what the interpreter does first when it exits (join
+    the threads that are not daemons, run the :mod:`atexit` handlers, flush stdout and stderr),
+    without its teardown."""
+    import atexit
+    import os
+    import threading
+
+    for thread in threading.enumerate():
+        if thread is not threading.current_thread() and not thread.daemon:
+            thread.join()
+    atexit._run_exitfuncs()
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):  # a closed pipe or stream: nothing more to say there
+            pass
+    os._exit(status)
 
 
 def _version() -> str:

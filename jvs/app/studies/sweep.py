@@ -4,8 +4,10 @@ the one runner (:func:`run_sweep`), the per-trial files."""
 
 from __future__ import annotations
 
+import math
 import os
-from collections.abc import Callable
+import threading
+from collections.abc import Callable, Sequence
 
 import numpy as np
 
@@ -50,12 +52,13 @@ def check_size(cfg: cfgmod.Config, setup: factory.Setup) -> None:
     (:class:`jvs.app.config.ConfigError`, one line naming the key that sets the trial count)."""
     import jax
 
-    from jvs.batch import sweep
+    from jvs.batch import sampling, sweep
 
     n, key = n_trials(cfg)
-    probe, params = sweep_trials(cfg, setup, n=2)
-    per = sum(np.asarray(x).nbytes for x in jax.tree.leaves(probe)) / 2
-    per += sum(np.asarray(v).nbytes for v in params.values()) / 2
+    # the bytes of two trials from their shapes and dtypes alone (nothing drawn or compiled)
+    sw = cfg.sweep
+    probe = jax.eval_shape(lambda: sampling.draws(sw.distribution, setup.scene, 2, seed=sw.seed, gains=setup.gains))
+    per = sum(math.prod(x.shape) * np.dtype(x.dtype).itemsize for x in jax.tree.leaves(probe)) / 2
     need = n * (DRAW_FACTOR * per + PER_TRIAL_OUTPUT_BYTES)
     free = [b for b in (sweep.free_bytes(), sweep.host_free_bytes()) if b is not None]
     if free and need > min(free):
@@ -156,6 +159,24 @@ def trial_files(metrics: dict, params: dict, trials, name: str = "trials") -> di
     return dict(arrays={f"{name}.npz": npz}, tables={f"{name}.csv": flat})
 
 
+def import_in_background(modules: Sequence[str]) -> threading.Thread:
+    """Import ``modules`` on a thread of their own, started here (join it before relying on
+    them): a study imports what its report needs while its main thread waits for the device.
+    An import that fails there is left for the main thread's own import to raise."""
+    import importlib
+
+    def load() -> None:
+        for name in modules:
+            try:
+                importlib.import_module(name)
+            except Exception:  # noqa: BLE001 - the caller's own import raises it where it belongs
+                pass
+
+    thread = threading.Thread(target=load, name="jvs-imports", daemon=True)
+    thread.start()
+    return thread
+
+
 def outcome_rows(codes: np.ndarray, steps: np.ndarray) -> tuple[list[str], dict]:
     """The report's outcome table, a failure at step 0 (the first image) apart from one in transit."""
     rows = ["| outcome | at step 0 | in transit | total |", "|---|---|---|---|"]
@@ -232,7 +253,6 @@ def sweep_study(
       ``trials.npz`` and ``trials.csv`` (:func:`trial_files`), the maps (a grid) and the margin
       figure when ``output.figures``, the markdown and the config.
     """
-    from jvs.app import plotting
     from jvs.batch import summary, sweep
 
     setup = setup or sweep_setup(cfg)
@@ -256,10 +276,13 @@ def sweep_study(
     )
     chunks = os.path.join(out_dir, "chunks")
     tracker = Progress(n, progress, bar=bar)
+    # what the report needs (trial_columns, the figures) is imported while the device runs the trials
+    loading = import_in_background(["scipy.spatial.transform", *(["jvs.app.plotting"] if cfg.output.figures else [])])
     try:
         metrics = run_sweep(setup, trials, sw, chunks, tracker, process)
     finally:
         tracker.close()
+        loading.join()
     codes, steps = metrics["outcome"], metrics["steps"]
     table, split = outcome_rows(codes, steps)
     failed = (codes != outcomes.CONVERGED) & (codes != outcomes.TIMEOUT)  # a time-out is slow, not lost
@@ -279,6 +302,8 @@ def sweep_study(
     )
     figures = []
     if cfg.output.figures:
+        from jvs.app import plotting
+
         if sw.grid.x is not None and sw.grid.y is not None:
             gx, gy = sw.grid.x.name, sw.grid.y.name
             maps = lambda d: plotting.heatmaps(
