@@ -162,7 +162,22 @@ def test_theorem1_and_scales(made):
     assert rep.summary["verdict"].startswith(
         "Not certified: ibvs has 16 of 16" if w["share"] >= 0.99 else "Not certified: no asked law reaches 99 %"
     )
-    assert f"{100 * w['wilson_low']:.1f} %" in rep.summary["verdict"]
+    assert f"{math.floor(1000 * w['wilson_low']) / 10:.1f} %" in rep.summary["verdict"]
+
+
+def test_bounds_round_outwards():
+    """A lower bound is rounded down and an upper one up: 10000 of 10000 draws bound the share
+    to at least 99.96 %, which must not read "at least 100.0 %"."""
+    low = run.share(10000, 10000)["wilson_low"]
+    assert 0.9996 < low < 0.99962
+    assert page.pct_bound(low) == "99.9 %" and page.pct_bound(low, 2) == "99.96 %"
+    assert page.pct_bound(0.99961, 2, up=True) == "99.97 %" and page.pct_bound(0.5, 2, up=True) == "50.00 %"
+    assert page.pct_bound(1.0) == "100.0 %" and page.pct_bound(0.0) == "0.0 %"
+    verdict, _ = run.verdict_of(
+        dict(laws=dict(ibvs=dict(status="ran", within_tolerance=run.share(10000, 10000), time_s=dict(median=5.0)))),
+        certify.study_from_dict(dict(STUDY, output=dict(dir="unused")), DATA),
+    )
+    assert "at least 99.9 % of draws" in verdict and "100.0 % of draws" not in verdict
 
 
 def test_worst_case_replayable(made):

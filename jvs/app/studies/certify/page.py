@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import os
 
 import numpy as np
@@ -111,9 +112,20 @@ def _pct(x: float, f: str = ".1f") -> str:
     return f"{100 * x:{f}} %"
 
 
+def pct_bound(x: float, digits: int = 1, up: bool = False) -> str:
+    """A bound of a share as a percentage rounded outwards to ``digits`` decimals: a lower bound
+    down, an upper bound (``up``) up, so that a bound of 0.9996 never reads "at least 100.0 %"."""
+    scale = 10**digits
+    v = 100 * x * scale
+    v = math.ceil(v - 1e-9) if up else math.floor(v + 1e-9)
+    return f"{v / scale:.{digits}f} %"
+
+
 def _ci(w: dict) -> str:
     """A share with its 95 % Wilson interval, every number with its unit."""
-    return f"{_pct(w['share'], '.2f')} (95 % CI {_pct(w['wilson_low'], '.2f')}–{_pct(w['wilson_high'], '.2f')})"
+    return (
+        f"{_pct(w['share'], '.2f')} (95 % CI {pct_bound(w['wilson_low'], 2)}–{pct_bound(w['wilson_high'], 2, up=True)})"
+    )
 
 
 def _q(d: dict, unit: str) -> str:
@@ -178,7 +190,9 @@ def _scale_table(summary: dict) -> list[str]:
     for name in ran:
         lines.append(
             f"| {name} | "
-            + " | ".join(f"{_pct(r['share'])} (≥ {_pct(r['wilson_low'])})" for r in summary["laws"][name]["scales"])
+            + " | ".join(
+                f"{_pct(r['share'])} (≥ {pct_bound(r['wilson_low'])})" for r in summary["laws"][name]["scales"]
+            )
             + " |"
         )
     return lines

@@ -24,7 +24,7 @@ from jvs.app.studies.certify.loops import (
     setup_law,
     true_cameras,
 )
-from jvs.app.studies.certify.page import draw_figures, draws_table, figure_file, html_page, markdown
+from jvs.app.studies.certify.page import draw_figures, draws_table, figure_file, html_page, markdown, pct_bound
 from jvs.app.studies.certify.required import bisection, groups_of, lockstep, stated_sigmas
 from jvs.app.studies.certify.schema import GROUPS, TARGET_SHARE, Study, StudyError, block_size, study_dict
 from jvs.app.studies.certify.worst import search_worst
@@ -102,7 +102,7 @@ def verdict_of(summary: dict, study: Study) -> tuple[str, str | None]:
     name, v = sorted(laws.items(), key=key)[0]
     w = v["within_tolerance"]
     text = (
-        f"at least {100 * w['wilson_low']:.1f} % of draws within {tol} (95 % Wilson lower bound; "
+        f"at least {pct_bound(w['wilson_low'])} of draws within {tol} (95 % Wilson lower bound; "
         f"{w['k']} of {w['n']} draws, {100 * w['share']:.1f} %)"
     )
     m = v.get("sigma_margin")
@@ -127,7 +127,7 @@ def verdict_of(summary: dict, study: Study) -> tuple[str, str | None]:
     if w["share"] >= TARGET_SHARE:
         return (
             f"Not certified: {name} has {w['k']} of {w['n']} draws within {tol} ({100 * w['share']:.1f} %{when}), "
-            f"but {w['n']} draws bound the share only to ≥ {100 * w['wilson_low']:.1f} % (95 % Wilson lower bound), "
+            f"but {w['n']} draws bound the share only to ≥ {pct_bound(w['wilson_low'])} (95 % Wilson lower bound), "
             f"below {target}; more draws (study.draws) can certify it.",
             name,
         )
