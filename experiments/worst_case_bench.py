@@ -145,7 +145,7 @@ def bench(args) -> dict:
                 wall, rollouts, best, phase = _gradient_trace(res, args.starts)
                 margin = float(np.asarray(res.margin)[np.argmax(np.asarray(res.value))])
                 if args.compile_once and seed == args.first_seed and len(res.screen_wall_s):
-                    screen_after = float(res.screen_wall_s[-1])
+                    screen_after = _ascent_began(res)
             else:
                 tr = worst_case.random_search(
                     setup.plant, setup.scene, base, lcfg, settings, budget_s=budget, batch=args.batch, seed=seed
@@ -188,6 +188,15 @@ def _write_json(data: dict, path: str) -> None:
     os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
     with open(path, "w") as f:
         json.dump(data, f)
+
+
+def _ascent_began(res: worst_case.SearchResult) -> float:
+    """Seconds into a screened search when its ascent began: the last screen batch up to its first
+    ascent iteration (the screen goes on beside the ascent, so its last batch is near the end)."""
+    sw = np.asarray(res.screen_wall_s)
+    first = float(np.asarray(res.wall_s)[0]) if len(res.wall_s) else np.inf
+    before = sw[sw <= first]
+    return float(before[-1]) if len(before) else 0.0
 
 
 def _seed_budget(args, seed: int) -> float:
