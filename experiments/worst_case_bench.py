@@ -68,16 +68,22 @@ def _setup(steps: int, dtype, overrides: tuple[str, ...] = ()):
 
 
 def _gradient_trace(res: worst_case.SearchResult, starts: int):
-    """(wall, rollouts, best, phase) of a search, screen first: rollouts on the searched plant
-    (screened draws, then S per iteration: value and gradient, or forward beside a proxy's
-    gradient), the best feasible value so far."""
+    """(wall, rollouts, best, phase) of a search in time order: its screen's rows (the screen goes
+    on beside the ascent) and its ascent iterations merged by wall time; rollouts on the searched
+    plant (screened draws so far, plus S per iteration: value and gradient, or forward beside a
+    proxy's gradient), the best feasible value so far."""
     h = np.where(np.asarray(res.feasible), np.asarray(res.history), -np.inf)
-    sw, sb, sn = (np.asarray(a) for a in (res.screen_wall_s, res.screen_best, res.screen_draws))
-    drawn = int(sn[-1]) if len(sn) else 0
-    best = np.maximum.accumulate(np.concatenate([sb, np.maximum(h.max(axis=1), sb[-1] if len(sb) else -np.inf)]))
-    wall = np.concatenate([sw, np.asarray(res.wall_s)])
-    rollouts = np.concatenate([sn, drawn + starts * np.arange(1, len(h) + 1)])
-    phase = ["screen"] * len(sw) + ["ascent"] * len(h)
+    sw, sb, sn = (np.asarray(a, np.float64) for a in (res.screen_wall_s, res.screen_best, res.screen_draws))
+    aw = np.asarray(res.wall_s, np.float64)
+    wall = np.concatenate([sw, aw])
+    ascent = np.concatenate([np.zeros(len(sw), bool), np.ones(len(aw), bool)])
+    value = np.concatenate([sb, h.max(axis=1) if len(aw) else np.zeros(0)])
+    drawn = np.concatenate([sn, np.zeros(len(aw))])
+    order = np.argsort(wall, kind="stable")
+    wall, ascent, value, drawn = wall[order], ascent[order], value[order], drawn[order]
+    best = np.maximum.accumulate(value)
+    rollouts = (np.maximum.accumulate(drawn) + starts * np.cumsum(ascent)).astype(np.int64)
+    phase = ["ascent" if a else "screen" for a in ascent]
     return wall, rollouts, best, phase
 
 
@@ -261,7 +267,8 @@ def plot(data: dict, path: str) -> None:
     for ax in axes:
         ax.set_ylabel(f"best objective: tool error after {horizon:g} s (° + mm)")
         ax.grid(alpha=0.3)
-        ax.legend(fontsize=8, loc="lower right")
+    # one legend under both panels: the gradient arm's label is long
+    fig.legend(*axes[0].get_legend_handles_labels(), loc="outside lower center", fontsize=8)
     n = len(data["runs"])
     plant = next((o.split("=", 1)[1] for o in data["args"].get("set", []) if o.startswith("plant.kind=")), "kinematic")
     fig.suptitle(f"Worst calibration inside Theorem 1's set, {plant} plant, oracle estimator: {n} seeds")
