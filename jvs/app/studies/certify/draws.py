@@ -155,7 +155,10 @@ def run_parts(plant, scene, parts, cfg, block: int, progress=None, workers="auto
     draw's result does not depend on the draws it shares a queue with (the runner's results are
     bitwise independent of chunking and slot order)."""
     sizes = [int(true["a"].shape[0]) for true, _ in parts]
-    join = lambda *xs: jnp.concatenate(xs) if len(xs) > 1 else xs[0]  # noqa: E731
+
+    def join(first, *rest):
+        return jnp.concatenate([first, *rest]) if rest else first
+
     true = jax.tree.map(join, *[t for t, _ in parts])
     trials = jax.tree.map(join, *[tr for _, tr in parts])
     res = run_draws(plant, scene, true, trials, cfg, block, progress, workers)
