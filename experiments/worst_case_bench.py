@@ -123,7 +123,7 @@ def bench(args) -> dict:
                 jax.clear_caches()  # (with --compile-once only here: the two methods share no executable)
             budget = seed_budget - charge[method]
             traces0 = worst_case.compile_count()
-            steps0 = worst_case._search_step._cache_size()
+            steps0 = worst_case.step_compiles()
             phase = None
             if method == "gradient":
                 screen = None
@@ -175,7 +175,7 @@ def bench(args) -> dict:
                 first_s=first,
                 margin=margin,
                 traces=traces,
-                step_compiles=worst_case._search_step._cache_size() - steps0,
+                step_compiles=worst_case.step_compiles() - steps0,
                 phase=phase,
             )
             print(

@@ -40,10 +40,10 @@ def test_the_step_compiles_once_over_the_iterations(setup):
     """With a committed input the step used to compile twice: for the first state (uncommitted)
     and for every later one (committed after passing through the plant)."""
     scene, base, cfg = setup
-    before = worst_case._search_step._cache_size()
+    before = worst_case.step_compiles()
     res = worst_case.search(KinematicPlant(), scene, base, cfg, worst_case.SearchSettings(n_starts=5, iterations=4))
     assert np.asarray(res.history).shape == (4, 5)
-    assert worst_case._search_step._cache_size() - before == 1
+    assert worst_case.step_compiles() - before == 1
     assert len(res.screen_wall_s) == 0  # no screen: uniform starts
 
 
@@ -56,10 +56,10 @@ def screened(setup):
     runs; and random search's first batch with the same seed."""
     scene, base, cfg = setup
     settings = worst_case.SearchSettings(n_starts=S, iterations=6)
-    counts = worst_case._search_step._cache_size(), worst_case._forward._cache_size()
+    counts = worst_case.step_compiles(), worst_case._forward._cache_size()
     screen = worst_case.Screen(draws=2 * B, batch=B, while_compiling=True)
     res = worst_case.search(KinematicPlant(), scene, base, cfg, settings, seed=3, screen=screen, proxy=HalfSpeedPlant())
-    compiled = worst_case._search_step._cache_size() - counts[0], worst_case._forward._cache_size() - counts[1]
+    compiled = worst_case.step_compiles() - counts[0], worst_case._forward._cache_size() - counts[1]
     rnd = worst_case.random_search(KinematicPlant(), scene, base, cfg, settings, budget_s=1e-3, batch=B, seed=3)
     return settings, res, compiled, rnd
 
@@ -138,3 +138,23 @@ def test_the_proxy_of_the_mjx_arm_is_the_same_arm_without_dynamics():
     assert isinstance(proxy, KinematicArm) and len(jax.tree.leaves(proxy)) > 0
     for a, b in zip(jax.tree.leaves(proxy), jax.tree.leaves(own)):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+
+
+def test_a_later_process_reads_the_stored_step(setup):
+    """The search step's traced program is stored (jvs.batch.exported): a process that finds it
+    neither traces the step nor gets other results."""
+    from jvs.batch import exported
+
+    if exported.cache_folder() is None:
+        pytest.skip("no compilation cache folder: programs are not stored")
+    scene, base, cfg = setup
+    settings = worst_case.SearchSettings(n_starts=3, iterations=3)
+    first = worst_case.search(KinematicPlant(), scene, base, cfg, settings, seed=1)
+    traces = worst_case.compile_count()["step"]
+    exported._MEMO.clear()  # as in a new process: the program comes from its file
+    again = worst_case.search(KinematicPlant(), scene, base, cfg, settings, seed=1)
+    assert worst_case.compile_count()["step"] == traces  # not traced again
+    assert any(p.status == "hit" for p in worst_case._STEP_PROGRAMS)
+    for f in dataclasses.fields(first):
+        if f.name not in ("wall_s", "screen_wall_s"):  # all but the clock
+            np.testing.assert_array_equal(np.asarray(getattr(first, f.name)), np.asarray(getattr(again, f.name)))

@@ -100,6 +100,10 @@ class Cached:
         """``jax.jit(...).lower`` of the stored program (``.compile()`` then takes ``args``' pytrees)."""
         return self._jitted.lower(*args)
 
+    def cache_size(self) -> int:
+        """Executables of the stored program compiled in this process (one per argument shape)."""
+        return self._jitted._cache_size()
+
     def trace(self, *args):
         """``jax.jit(...).trace`` of the stored program: one call of it, not ``fun``'s code."""
         return self._jitted.trace(*args)

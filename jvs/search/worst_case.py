@@ -194,6 +194,32 @@ def _search_step(state: _State, key, learning_rate, scale, plant, scene, base, f
     return _State(cand=cand, opt=opt_state), _Aux(value, margin, outcome, nonfinite, feasible, restart)
 
 
+def _step_program(args: tuple, cfg: loop.Loop, settings: SearchSettings):
+    """The search step for arguments like ``args`` (``(state, key, learning_rate, scale, plant,
+    scene, base, fine)``), its traced program stored on disk (:func:`jvs.batch.exported.cached`,
+    keyed by the loop settings and :func:`trace_key`'s settings), so a later process neither
+    traces nor, with the compile cache, compiles it; the jitted :func:`_search_step` where the
+    cache is off. Its outputs are bitwise those of :func:`_search_step`."""
+    from jvs.batch import exported
+
+    step = functools.partial(_search_step, cfg=cfg, settings=settings)
+    program = exported.cached(step, ("jvs.search.worst_case._search_step", repr(cfg), repr(settings)), *args)
+    if isinstance(program, exported.Cached) and all(p is not program for p in _STEP_PROGRAMS):
+        _STEP_PROGRAMS.append(program)
+    return program
+
+
+#: the stored step programs this process has run (:func:`step_compiles`)
+_STEP_PROGRAMS: list = []
+
+
+def step_compiles() -> int:
+    """Executables of the search step compiled in this process so far, stored programs
+    (:func:`_step_program`) and the plain jitted step together: a call of :func:`search` whose
+    step compiles once adds 1 (or 0, when an earlier call compiled it for the same shapes)."""
+    return _search_step._cache_size() + sum(p.cache_size() for p in _STEP_PROGRAMS)
+
+
 @functools.partial(jax.jit, static_argnames=("gamma", "settings"))
 def _reseed(state: _State, x, take, scene, gains, lr, *, gamma, settings) -> _State:
     """``state`` with the starts where ``take`` (S,) begun again at x (S, 10) (normalised, in the
@@ -505,10 +531,13 @@ def search(
     scale = put(jnp.asarray(settings.start_scale, dtype))
     k_init, k_run = jax.random.split(jax.random.PRNGKey(seed))
 
+    program: list = []  # the step's program (_step_program), made from the first arguments
+
     def step(state, it, fine, lr):
-        return _search_step(
-            state, put(jax.random.fold_in(k_run, it)), lr, scale, steer, scene, base, fine, cfg=cfg, settings=key
-        )
+        args = (state, put(jax.random.fold_in(k_run, it)), lr, scale, steer, scene, base, fine)
+        if not program:
+            program.append(_step_program(args, cfg, key))
+        return program[0](*args)
 
     def forward(z):  # value and outcome on `plant`, (B, 10) -> 2 × (B,)
         return _forward(put(jnp.asarray(z, dtype)), plant, scene, base, cfg=cfg, settings=key)
@@ -527,7 +556,8 @@ def search(
             def compile_step():
                 try:
                     args = (probe, put(jax.random.fold_in(k_run, 0)), lr, scale, steer, scene, base, fine0)
-                    _search_step.lower(*args, cfg=cfg, settings=key).compile()
+                    program.append(_step_program(args, cfg, key))
+                    program[0].lower(*args).compile()
                     take = put(jnp.zeros((s,), bool))
                     reseed = (probe, probe.cand, take, scene, base.gains, lr)
                     _reseed.lower(*reseed, gamma=cfg.gamma, settings=key).compile()
