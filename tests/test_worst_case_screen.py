@@ -47,6 +47,18 @@ def test_the_step_compiles_once_over_the_iterations(setup):
     assert len(res.screen_wall_s) == 0  # no screen: uniform starts
 
 
+def test_the_step_compiles_once_without_a_committed_array():
+    """Nothing the search reads is committed: the stored step's outputs are, so the first state
+    must be too, or the second iteration compiles the step again."""
+    scene = loop.default_scene(DT)
+    base = loop.make_trial(scene.camera.a, start_rotvec=(0.1, -0.1, 0.05), start_trans=(0.02, -0.01, 0.03), dtype=DT)
+    cfg = worst_case.search_loop_config(loop.Loop(estimator="oracle", horizon=loop.Horizon(max_steps=2)))
+    before = worst_case.step_compiles()
+    res = worst_case.search(KinematicPlant(), scene, base, cfg, worst_case.SearchSettings(n_starts=3, iterations=3))
+    assert np.asarray(res.history).shape == (3, 3)
+    assert worst_case.step_compiles() - before == 1
+
+
 S, B = 4, 8
 
 

@@ -525,8 +525,13 @@ def search(
     half = settings.bounds.half_widths(dtype)
     key = trace_key(settings)
     s = settings.n_starts
-    sharding = _committed_sharding(plant, proxy, scene, base)
-    put = (lambda tree: tree) if sharding is None else (lambda tree: jax.device_put(tree, sharding))
+    # committed, so that every iteration's state is as the first one's (the stored program's
+    # outputs are committed even where nothing it reads is)
+    sharding = _committed_sharding(plant, proxy, scene, base) or jax.sharding.SingleDeviceSharding(jax.devices()[0])
+
+    def put(tree):
+        return jax.device_put(tree, sharding)
+
     steer = plant if proxy is None else proxy
     lr = put(jnp.full((s,), settings.learning_rate, dtype))
     scale = put(jnp.asarray(settings.start_scale, dtype))
