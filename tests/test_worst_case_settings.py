@@ -26,7 +26,8 @@ def test_the_config_section_is_search_settings():
     assert cfg.worst_case.dtype_for(10) == jnp.float64
     assert worst_case.SearchSettings().dtype_for(worst_case.FLOAT64_FROM_STEPS - 1) == jnp.float32
     # the seed-, step- and replay-free key of the compiled step
-    a, b = worst_case.SearchSettings(learning_rate=0.1, replay_factor=3), worst_case.SearchSettings(dtype="float32")
+    a = worst_case.SearchSettings(learning_rate=0.1, replay_factor=3, screen_draws=64, screen_scales=4, proxy=True)
+    b = worst_case.SearchSettings(dtype="float32")
     assert worst_case.trace_key(a) == worst_case.trace_key(b)
 
 
@@ -39,6 +40,9 @@ def test_the_config_section_is_search_settings():
         ({"margin_floor": 1.5}, "worst_case.margin_floor", "[0, 1)"),
         ({"bounds": {"pp_px": -1.0}}, "worst_case.bounds.pp_px", "≥ 0"),
         ({"starts": 4}, "worst_case.starts", "unknown key"),
+        ({"screen_draws": -1}, "worst_case.screen_draws", "integer ≥ 0"),
+        ({"screen_scales": 0}, "worst_case.screen_scales", "integer ≥ 1"),
+        ({"proxy": 1}, "worst_case.proxy", "true or false"),
     ],
 )
 def test_bad_values_name_the_key(section, key, fragment):

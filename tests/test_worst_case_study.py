@@ -44,3 +44,29 @@ def test_only_the_mjx_plants_have_a_proxy():
     assert study.proxy_plant(_cfg(10), None) is None
     assert study.proxy_plant(_cfg(10, plant="arm"), None) is None
     assert study.PROXY_PLANTS["mjx_arm"] == {"kind": "arm"}
+
+
+def test_the_configs_screen_starts_the_search_and_reruns_the_same(tmp_path):
+    """``worst_case.screen_draws`` (with ``screen_batch``, ``screen_scales``): the search starts
+    from a forward screen of that many draws and screens a batch beside each iteration; the
+    screen runs a fixed number of batches, so the same config gives the same search."""
+    import numpy as np
+
+    def run(name):
+        cfg = cfgmod.from_dict(
+            dict(
+                loop=dict(estimator="oracle", horizon=dict(max_steps=4)),
+                worst_case=dict(
+                    n_starts=2, iterations=2, replay_factor=1, screen_draws=8, screen_batch=4, screen_scales=2
+                ),
+                output=dict(figures=False, dir=str(tmp_path / name)),
+            )
+        )
+        return study.worst_case_study(cfg).arrays["search.npz"]
+
+    first, again = run("a"), run("b")
+    assert first["screen_draws"].tolist() == [4, 8, 12, 16]  # 8 draws before the ascent, 4 beside each iteration
+    assert np.all(np.diff(first["screen_best"]) >= 0) and first["history"].shape == (2, 2)
+    assert set(first) == set(again)
+    for k in first:
+        np.testing.assert_array_equal(first[k], again[k], err_msg=k)

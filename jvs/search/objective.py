@@ -164,6 +164,17 @@ class SearchSettings:
         :meth:`dtype_for`).
       replay_factor: the worst point is rolled out again over this many times the horizon with the
         loop's stop rule (:func:`replay`: does it converge, and when?), ≥ 1.
+      screen_draws: 0: uniform starts; N ≥ 1: the starts are the best of at least N forward-screened
+        draws of random search, and the screen goes on beside the ascent
+        (:class:`jvs.search.worst_case.Screen`'s ``draws``).
+      screen_batch: draws per screened batch (0: ``n_starts``; the Screen's ``batch``). The screen
+        of a config runs a fixed number of batches (its draws, then one beside each iteration),
+        so the result does not depend on the machine's speed; the Screen's time-based options
+        (``while_compiling``, ``ascent_share`` below 1) are the library's.
+      screen_scales: with a screen, starts per screened point, learning rates
+        ``learning_rate · 4^-r`` (the Screen's ``scales``), ≥ 1.
+      proxy: steer the ascent by the pure-JAX arm's gradient where the plant is the MJX arm
+        (:func:`jvs.app.studies.worst_case.proxy_plant`; values stay the MJX arm's).
       bounds: the box.
     """
 
@@ -181,6 +192,10 @@ class SearchSettings:
     start_scale: float = 0.5
     dtype: str = "auto"
     replay_factor: int = 10
+    screen_draws: int = 0
+    screen_batch: int = 0
+    screen_scales: int = 1
+    proxy: bool = False
     bounds: Bounds = Bounds()
 
     def __post_init__(self):
@@ -208,6 +223,11 @@ class SearchSettings:
         need("within_gamma_bound", isinstance(self.within_gamma_bound, bool), "true or false")
         need("dtype", self.dtype in DTYPES, f"one of {list(DTYPES)}")
         need("replay_factor", pos_int(self.replay_factor), "an integer ≥ 1")
+        for name in ("screen_draws", "screen_batch"):
+            v = getattr(self, name)
+            need(name, isinstance(v, int) and not isinstance(v, bool) and v >= 0, "an integer ≥ 0")
+        need("screen_scales", pos_int(self.screen_scales), "an integer ≥ 1")
+        need("proxy", isinstance(self.proxy, bool), "true or false")
         if not isinstance(self.bounds, Bounds):
             raise ValueError(f"bounds must be a Bounds, got {type(self.bounds).__name__}")
 
@@ -338,9 +358,18 @@ def _pull_back(x, constraints, iterations: int = 4):
 def trace_key(settings: SearchSettings) -> SearchSettings:
     """The settings with the fields that do not change a traced computation neutralised: the cache
     key of the compiled step and evaluation (a new learning rate, iteration count, start scale,
-    dtype choice or replay factor reuses them; the seed is an argument)."""
+    dtype choice, replay factor or screen reuses them; the seed is an argument)."""
     return dataclasses.replace(
-        settings, iterations=1, learning_rate=1.0, start_scale=1.0, dtype="auto", replay_factor=1
+        settings,
+        iterations=1,
+        learning_rate=1.0,
+        start_scale=1.0,
+        dtype="auto",
+        replay_factor=1,
+        screen_draws=0,
+        screen_batch=0,
+        screen_scales=1,
+        proxy=False,
     )
 
 

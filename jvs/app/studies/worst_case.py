@@ -139,7 +139,14 @@ def worst_case_study(
             f"{int(np.sum(np.asarray(feasible)))}/{settings.n_starts} candidates feasible"
         )
 
-    proxy = proxy_plant(cfg, setup) if steer_by_proxy else None
+    if screen is None and settings.screen_draws:  # the config's screen: a fixed number of batches
+        screen = worst_case.Screen(
+            draws=settings.screen_draws,
+            batch=settings.screen_batch or None,
+            while_compiling=False,
+            scales=settings.screen_scales,
+        )
+    proxy = proxy_plant(cfg, setup) if steer_by_proxy or settings.proxy else None
     res = worst_case.search(
         setup.plant,
         setup.scene,
