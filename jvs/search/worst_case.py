@@ -19,8 +19,8 @@ box. Starts are drawn uniformly in ``start_scale`` times the box and pulled back
 One compiled step: :func:`search` calls a module-level ``jax.jit`` whose static arguments are the
 loop settings and the :class:`SearchSettings` (its :func:`trace_key`); a second call with the same
 settings (any seed, same shapes) reuses the executable (:func:`compile_count` counts traces), and
-one call compiles it once (its per-call arrays are committed where the plant's are:
-:func:`_committed_sharding`). Its traced program is stored on disk (:func:`_step_program`), so a
+one call compiles it once (its per-call arrays are committed where the plant's are,
+:func:`_committed_sharding`, else to the default device). Its traced program is stored on disk (:func:`_step_program`), so a
 later process does not trace it again.
 
 Starts from a forward screen and a cheaper plant's gradient (:func:`search`'s ``screen`` and
