@@ -205,6 +205,34 @@ def _ascent_began(res: worst_case.SearchResult) -> float:
     return float(before[-1]) if len(before) else 0.0
 
 
+def _in_time_order(data: dict) -> dict:
+    """A saved run with every gradient trace in time order. Traces saved before the screen's rows
+    and the ascent's were merged by time list the screen's rows, then the ascent's, each ascent
+    row holding the best of its iteration and the screen's *final* best; such a row's own value is
+    known only where it exceeds that final best, and elsewhere it is left out (the screen's rows
+    stand there). Traces already in time order are returned as they are."""
+    for row in data["runs"]:
+        r = row.get("gradient")
+        if r is None or np.all(np.diff(r["wall"]) >= 0):
+            continue
+        wall, best = np.asarray(r["wall"]), np.asarray(r["best"])
+        phase, drawn = np.asarray(r["phase"]), np.asarray(r["rollouts"])
+        screen = phase == "screen"
+        final = best[screen][-1]
+        value = np.where(screen | (best > final), best, -np.inf)
+        order = np.argsort(wall, kind="stable")
+        ascent = ~screen[order]
+        starts = data["args"]["starts"]
+        rollouts = np.maximum.accumulate(np.where(ascent, 0, drawn[order])) + starts * np.cumsum(ascent)
+        r.update(
+            wall=wall[order].tolist(),
+            best=np.maximum.accumulate(value[order]).tolist(),
+            phase=phase[order].tolist(),
+            rollouts=rollouts.astype(int).tolist(),
+        )
+    return data
+
+
 def _seed_budget(args, seed: int) -> float:
     """Seconds per method for ``seed``: its entry of ``--seed-budgets`` (in seed order), else ``--budget``."""
     given = getattr(args, "seed_budgets", None)
@@ -469,7 +497,7 @@ def main() -> None:
         data = merge(args.merge)
     elif args.replot:  # redraw a saved run
         with open(args.json) as f:
-            data = json.load(f)
+            data = _in_time_order(json.load(f))
     else:
         data = bench(args)
     if not args.replot:
