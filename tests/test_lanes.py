@@ -139,3 +139,29 @@ def test_tile_kernel_behind_the_null_vector(monkeypatch):
     g = jax.grad(loss(nullspace.smallest_right_singular_vector))(d[1])
     np.testing.assert_allclose(g, jax.grad(loss(nullspace._reference))(d[1]), rtol=1e-6, atol=1e-7)
     nullspace._tile_kernel.cache_clear()
+
+
+def test_tile_kernel_is_the_gram_eigenvector(monkeypatch):
+    """The H∞ DLT's Gram eigenvector as a tile kernel (Pallas' interpreter): the reference's value,
+    sign included, in float32 and float64, on designs of the loop's shape (4 vanishing points: 12
+    × 9) with near-rank-8 ones, and behind ``jax.vmap(lanes.gram_smallest_eigvec)`` where named."""
+    from jvs.geometry import tiles
+
+    rng = np.random.default_rng(6)
+    d = rng.normal(size=(37, 12, 9))
+    d[:6] = rng.normal(size=(6, 12, 8)) @ rng.normal(size=(6, 8, 9)) + 1e-4 * rng.normal(size=(6, 12, 9))
+    for dtype, shift, tol in ((jnp.float32, 3e-7, 2e-6), (jnp.float64, 1e-12, 1e-13)):
+        x = jnp.asarray(d, dtype)
+        ref = np.asarray(jax.vmap(lambda m, s=shift: linalg.smallest_eigvec_psd(linalg.gram(m), 5, s))(x))
+        out = np.asarray(tiles.gram_smallest_eigvec(x, 5, shift, interpret=True))
+        assert out.shape == (37, 9)
+        np.testing.assert_allclose(out, ref, rtol=0, atol=tol)
+    monkeypatch.setattr(lanes, "KERNELS", frozenset({"gram_eigvec_tile"}))
+    monkeypatch.setattr(lanes, "INTERPRET", True)
+    lanes._gram_eigvec_tile_kernel.cache_clear()
+    x = jnp.asarray(d[:, :5, :3], jnp.float32)  # another shape: 5 × 3 (an 8 × 4 tile)
+    fn = jax.vmap(lanes.gram_smallest_eigvec)
+    assert "pallas_call" in str(jax.make_jaxpr(fn)(x))
+    ref = np.asarray(jax.vmap(lambda m: linalg.smallest_eigvec_psd(linalg.gram(m)))(x))
+    np.testing.assert_allclose(np.asarray(jax.jit(fn)(x)), ref, rtol=0, atol=2e-6)
+    lanes._gram_eigvec_tile_kernel.cache_clear()

@@ -14,11 +14,15 @@
       null BLK WARPS      the whole null vector in one tile kernel (jvs.geometry.tiles), step for step
                           the reference: the QR above, back substitution, 8 squarings of X Xᵀ, the
                           last step and the sign, every loop a lax.fori_loop over the tile
+      xla_gram            jax.vmap of H∞'s DLT eigenvector, linalg.smallest_eigvec_psd(linalg.gram(D)),
+                          on the loop's 18 × 9 designs (six vanishing points)
+      gram BLK WARPS      the same in one tile kernel (jvs.geometry.tiles.gram_smallest_eigvec): the
+                          Gram, the shifted Gauss–Jordan inverse, 5 squarings, the largest column
 
 Each prints the time to lower, to compile, the first call and the fastest of 5 calls at batch
 262,144 (1024 on a CPU, where the tile modes run in Pallas' interpreter), with the device and
 the largest error on 64 trials: of |R| against ``numpy.linalg.qr`` (row signs of R are free), or
-``1 − |⟨v, v_np⟩|`` against float64's SVD. On the 2-core CPU (interpreter) the null-vector
+``1 − |⟨v, v_np⟩|`` against float64's SVD (of D: the Gram's eigenvector too). On the 2-core CPU (interpreter) the null-vector
 kernel agrees with the XLA reference to 3.6e-7 on near-rank-8 designs.
 
 Why: under XLA's GPU backend every reflector of the batched QR is a kernel that reads and writes
@@ -44,6 +48,7 @@ from jax.experimental import pallas as pl
 from jvs.geometry import tiles
 
 ROWS, COLS = 24, 9  # the eight-point design: 24 rows (3 per correspondence pair of 8) × 9
+GRAM_ROWS = 18  # H∞'s DLT design in the loop: 3 rows per vanishing point, 6 of them
 TILE_ROWS, TILE_COLS = 32, 16  # padded to powers of two
 
 
@@ -121,8 +126,8 @@ def ir_lines() -> None:
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("mode", choices=("xla", "tile", "lanes", "xla_null", "null", "ir"))
-    p.add_argument("args", type=int, nargs="*", help="BLK WARPS (tile, null) or K (lanes)")
+    p.add_argument("mode", choices=("xla", "tile", "lanes", "xla_null", "null", "xla_gram", "gram", "ir"))
+    p.add_argument("args", type=int, nargs="*", help="BLK WARPS (tile, null, gram) or K (lanes)")
     parsed = p.parse_args()
     mode, args = parsed.mode, parsed.args
     if mode == "ir":
@@ -130,7 +135,9 @@ def main() -> None:
     gpu = jax.default_backend() == "gpu"
     batch = 262144 if gpu else 1024
     k = args[0] if mode == "lanes" and args else COLS
-    d = jax.random.normal(jax.random.PRNGKey(0), (batch, ROWS, k), jnp.float32)
+    rows = GRAM_ROWS if mode.endswith("gram") else ROWS
+    d = jax.random.normal(jax.random.PRNGKey(0), (batch, rows, k), jnp.float32)
+    from jvs.geometry import linalg
     from jvs.vision import nullspace
 
     blk, warps = (args[0] if args else 16), (args[1] if len(args) > 1 else 4)
@@ -142,8 +149,12 @@ def main() -> None:
         fn = lambda x: _lanes_r(x, k)  # noqa: E731
     elif mode == "xla_null":
         fn = jax.vmap(nullspace.smallest_right_singular_vector)
-    else:  # null
+    elif mode == "null":
         fn = lambda x: tiles.smallest_right_singular_vector(x, 8, blk, warps, interpret=not gpu)  # noqa: E731
+    elif mode == "xla_gram":
+        fn = jax.vmap(lambda x: linalg.smallest_eigvec_psd(linalg.gram(x)))
+    else:  # gram
+        fn = lambda x: tiles.gram_smallest_eigvec(x, 5, 3e-7, blk, warps, interpret=not gpu)  # noqa: E731
     jf = jax.jit(fn)
     t0 = time.perf_counter()
     lowered = jf.lower(d)
@@ -157,7 +168,7 @@ def main() -> None:
         t = time.perf_counter()
         jax.block_until_ready(compiled(d))
         best = min(best, time.perf_counter() - t)
-    if mode.endswith("null"):  # the sign-free error against float64's SVD
+    if mode.endswith("null") or mode.endswith("gram"):  # the sign-free error against float64's SVD
         v64 = np.linalg.svd(np.asarray(d[:64], np.float64))[2][:, -1]
         err, what = float(np.max(1 - np.abs(np.sum(np.asarray(r[:64], np.float64) * v64, axis=1)))), "1 − |⟨v, v_np⟩|"
     else:

@@ -23,7 +23,8 @@
 #               kernel per tile of trials (a loop over the reflectors) against XLA's vmap and the
 #               straight-line lane kernel, and the whole null vector so, each variant in its own
 #               process under 60 s; the kinematic row with that kernel on
-#               (JVS_KERNELS=null_vector_tile, jvs.geometry.tiles)                    -> qr_tile.md
+#               (JVS_KERNELS=null_vector_tile, jvs.geometry.tiles), and with H∞'s Gram eigenvector's
+#               tile kernel too (gram_eigvec_tile)                                    -> qr_tile.md
 #   commands    experiments/cold_warm.py: process wall time of `jvs run`, the 10,008-trial noisy map
 #               and `jvs worst-case` on the MJX arm, each with the compile cache cold, then warm -> commands.md
 #   certify     `jvs certify configs/certify_kinematic.yaml` as shipped (10,000 draws, six candidates,
@@ -252,13 +253,15 @@ if want certify; then
 fi
 
 if want qr_tile; then  # each variant in its own process: a compile that runs away costs its 60 s only
-    for variant in "xla_null" "null 16 4" "xla" "tile 16 4"; do
+    for variant in "xla_null" "null 16 4" "xla_gram" "gram 16 4"; do
         # shellcheck disable=SC2086  # the variant's words are its arguments
         stage "qr_tile_${variant// /_}" 60 qr_tile.md "$PY" experiments/gpu/qr_tile.py $variant
     done
-    # the kinematic row with the eight-point null vector's tile kernel on (jvs.geometry.tiles)
+    # the kinematic row with the eight-point null vector's tile kernel on (jvs.geometry.tiles), then with H∞'s too
     JVS_KERNELS=null_vector_tile stage qr_tile_loop 90 qr_tile.md "$PY" experiments/bench.py --plants kinematic "${KERN[@]}"
-    for variant in "null 32 8" "tile 32 8" "tile 8 4" "lanes 3"; do
+    JVS_KERNELS=null_vector_tile,gram_eigvec_tile stage qr_tile_loop_both 90 qr_tile.md "$PY" experiments/bench.py \
+        --plants kinematic "${KERN[@]}"
+    for variant in "xla" "tile 16 4" "null 32 8" "gram 32 8" "tile 32 8" "tile 8 4" "lanes 3"; do
         # shellcheck disable=SC2086
         stage "qr_tile_${variant// /_}" 60 qr_tile.md "$PY" experiments/gpu/qr_tile.py $variant
     done

@@ -46,8 +46,8 @@ KERNELS: bool | frozenset[str] = {"1": True, "0": False, "": False}.get(
 #: The kernels of jvs: the eight-point F's null vector (:mod:`jvs.vision.nullspace`), one
 #: example per thread (``null_vector``) or a tile of examples per program with the loops kept
 #: (``null_vector_tile``, :mod:`jvs.geometry.tiles`), and the H∞ DLT's Gram eigenvector
-#: (:func:`gram_smallest_eigvec`).
-NAMES = ("null_vector", "null_vector_tile", "gram_eigvec")
+#: (:func:`gram_smallest_eigvec`), likewise (``gram_eigvec``, ``gram_eigvec_tile``).
+NAMES = ("null_vector", "null_vector_tile", "gram_eigvec", "gram_eigvec_tile")
 
 #: Run the kernels through Pallas' interpreter on any backend (tests on a CPU).
 INTERPRET = False
@@ -385,14 +385,26 @@ def _gram_eigvec_reference(design: jax.Array) -> jax.Array:
     return linalg.smallest_eigvec_psd(linalg.gram(design))
 
 
+def _psd_shift(dtype_name: str) -> float:
+    return 3e-7 if dtype_name == "float32" else 1e-12  # linalg.smallest_eigvec_psd's default
+
+
 @functools.cache
 def _gram_eigvec_kernel(shape: tuple[int, int], dtype_name: str):
-    shift = 3e-7 if dtype_name == "float32" else 1e-12  # linalg.smallest_eigvec_psd's default
-
     def lanes_fn(flat):
-        return smallest_eigvec_psd_lanes(gram_lanes(unflatten(flat, shape)), 5, shift)
+        return smallest_eigvec_psd_lanes(gram_lanes(unflatten(flat, shape)), 5, _psd_shift(dtype_name))
 
     return vmap_kernel(_gram_eigvec_reference, lanes_fn, shape, shape[1])
+
+
+@functools.cache
+def _gram_eigvec_tile_kernel(shape: tuple[int, int], dtype_name: str):
+    from jvs.geometry import tiles  # noqa: PLC0415 (tiles builds on this module)
+
+    def batch_fn(d):
+        return tiles.gram_smallest_eigvec(d, 5, _psd_shift(dtype_name), interpret=INTERPRET)
+
+    return vmap_batched(_gram_eigvec_reference, batch_fn, shape, shape[1])
 
 
 def gram_smallest_eigvec(design: jax.Array) -> jax.Array:
@@ -400,7 +412,8 @@ def gram_smallest_eigvec(design: jax.Array) -> jax.Array:
     ``linalg.smallest_eigvec_psd(linalg.gram(design))`` (the DLT null vector of H∞, eq 6), whose
     ``jax.vmap`` runs :func:`gram_lanes` and :func:`smallest_eigvec_psd_lanes` in one kernel
     where :func:`kernels_on` (``"gram_eigvec"``). The Gram is formed as multiply-and-sum either
-    way (full precision, no TF32).
+    way (full precision, no TF32). ``gram_eigvec_tile`` runs it as a tile of examples per
+    program instead (:func:`jvs.geometry.tiles.gram_smallest_eigvec`).
 
     Args:
       design: (N, n) design matrix.
@@ -408,6 +421,8 @@ def gram_smallest_eigvec(design: jax.Array) -> jax.Array:
     Returns:
       (n,) unit vector (sign arbitrary).
     """
+    if kernels_on("gram_eigvec_tile"):
+        return _gram_eigvec_tile_kernel(tuple(design.shape), jnp.dtype(design.dtype).name)(design)
     if not kernels_on("gram_eigvec"):
         return _gram_eigvec_reference(design)
     return _gram_eigvec_kernel(tuple(design.shape), jnp.dtype(design.dtype).name)(design)

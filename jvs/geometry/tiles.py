@@ -105,6 +105,44 @@ def _null_vector_kernel(a_ref, o_ref, *, k: int, reflectors: int, squarings: int
     o_ref[...] = jnp.where(lead < 0, -v, v).reshape(cols, -1)
 
 
+def _gram_eigvec_kernel(a_ref, o_ref, *, n_rows: int, k: int, squarings: int, shift: float):
+    """The smallest eigenvector of every example's Gram ``DᵀD`` of an (R, C, BLK) tile of (N, k)
+    design matrices (zero-padded; N = ``n_rows``); writes (C, BLK), the vector in its first k rows."""
+    cols = a_ref.shape[1]
+    ri_tall = jax.lax.broadcasted_iota(jnp.int32, (a_ref.shape[0], 1, 1), 0)
+    ri = jax.lax.broadcasted_iota(jnp.int32, (cols, 1, 1), 0)
+    ci = jax.lax.broadcasted_iota(jnp.int32, (1, cols, 1), 1)
+    d = a_ref[...]
+
+    def gram(n, g):  # G += D[n]ᵀ D[n] (linalg.gram)
+        row = _row(d, n, ri_tall)
+        return g + row.reshape(cols, 1, -1) * row
+
+    g = jax.lax.fori_loop(0, n_rows, gram, jnp.zeros((cols, cols, d.shape[2]), d.dtype))
+    diag = (ri == ci) & (ri < k)
+    g = g + jnp.where(diag, shift * jnp.sum(jnp.where(diag, g, 0.0), axis=(0, 1), keepdims=True), 0.0)
+
+    def eliminate(p, a):  # Gauss–Jordan on pivot a[p, p] (linalg.spd_inverse)
+        a_p = _row(a, p, ri)
+        pivot = jnp.sum(jnp.where(ci == p, a_p, 0.0), axis=1, keepdims=True)
+        row = jnp.where(ci == p, 1.0, a_p) / pivot
+        col = jnp.where(ri == p, 0.0, _col(a, p, ci))
+        a = jnp.where(ci == p, 0.0, a) - col * row
+        return jnp.where(ri == p, row, a)
+
+    b = jax.lax.fori_loop(0, k, eliminate, g)
+    b = 0.5 * (b + jnp.transpose(b, (1, 0, 2)))
+
+    def square(_, b):  # B ← (B / tr B)² (linalg.squared_normalised)
+        b = linalg.safe_div(b, jnp.sum(jnp.where(ri == ci, b, 0.0), axis=(0, 1), keepdims=True))
+        return jax.lax.fori_loop(0, k, lambda l, acc: acc + _col(b, l, ci) * _row(b, l, ri), jnp.zeros_like(b))
+
+    b = jax.lax.fori_loop(0, squarings, square, b)
+    big = jnp.argmax(jnp.sum(b * b, axis=0, keepdims=True), axis=1, keepdims=True).astype(jnp.int32)
+    col = jnp.sum(jnp.where(ci == big, b, 0.0), axis=1, keepdims=True)  # B's largest column, (C, 1, BLK)
+    o_ref[...] = _unit(jnp.sum(b * col.reshape(1, cols, -1), axis=1, keepdims=True), 0).reshape(cols, -1)
+
+
 def to_tile(d: jax.Array, blk: int) -> jax.Array:
     """A batch of (N, k) matrices ``d`` (B, N, k) as the batch-minor tile ``(R, C, B')``: R, C the
     powers of two ≥ max(N, k) and k, B' the multiple of ``blk`` ≥ B, zero-padded."""
@@ -146,6 +184,38 @@ def smallest_right_singular_vector(
         squarings=squarings,
         eps=float(jnp.finfo(d.dtype).eps),
     )
+    out = pl.pallas_call(
+        kernel,
+        out_shape=jax.ShapeDtypeStruct((cols, bp), d.dtype),
+        grid=(bp // blk,),
+        in_specs=[pl.BlockSpec((rows, cols, blk), lambda i: (0, 0, i))],
+        out_specs=pl.BlockSpec((cols, blk), lambda i: (0, i)),
+        interpret=interpret,
+        **triton_params(num_warps, interpret),
+    )(tile)
+    return out[:k, :b].T
+
+
+def gram_smallest_eigvec(
+    d: jax.Array, squarings: int, shift: float, blk: int = BLOCK, num_warps: int = WARPS, interpret: bool = False
+) -> jax.Array:
+    """(B, k) unit eigenvectors of the smallest eigenvalue of the Grams ``DᵀD`` of a batch of
+    (N, k) design matrices ``d`` (B, N, k) in one Pallas call:
+    ``linalg.smallest_eigvec_psd(linalg.gram(D), squarings, shift)`` per example, to rounding
+    (sign arbitrary as there).
+
+    Args:
+      d: (B, N, k); B any size (padded to a multiple of ``blk`` with zero matrices).
+      squarings: squarings of the inverse iteration; shift: the relative diagonal shift.
+      blk: examples per Pallas program (a power of two); num_warps: its warps.
+      interpret: run through Pallas' interpreter (any backend: tests).
+    """
+    from jax.experimental import pallas as pl  # noqa: PLC0415 (Pallas only where a kernel runs)
+
+    b, n, k = d.shape
+    tile = to_tile(d, blk)
+    rows, cols, bp = tile.shape
+    kernel = functools.partial(_gram_eigvec_kernel, n_rows=n, k=k, squarings=squarings, shift=shift)
     out = pl.pallas_call(
         kernel,
         out_shape=jax.ShapeDtypeStruct((cols, bp), d.dtype),
