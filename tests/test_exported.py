@@ -173,6 +173,51 @@ def test_object_address_in_key_stores_nothing(tmp_path, fresh):
     assert os.listdir(tmp_path) == []
 
 
+class _Wrapped:
+    """A NumPy array held as static pytree data the way MJX models hold theirs (``array``; its
+    ``repr`` is an object address)."""
+
+    def __init__(self, array):
+        self.array = array
+
+    def __hash__(self):
+        return hash(self.array.tobytes())
+
+    def __eq__(self, other):
+        return np.array_equal(self.array, other.array)
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class Model:
+    """A pytree with a static array (``table``) beside its array leaf ``w``."""
+
+    w: jax.Array
+    table: _Wrapped = dataclasses.field(metadata=dict(static=True))
+
+
+def test_static_arrays_are_keyed_by_content(tmp_path, fresh):
+    """A static array wrapped as MJX models wrap theirs is keyed by its bytes, not its address:
+    the program is stored and read back, the same table in another object gives the same file,
+    another table another file."""
+    fun = jax.jit(lambda m, x: m.w * x + jnp.asarray(m.table.array, m.w.dtype).sum())
+    x = jnp.arange(3.0, dtype=jnp.float32)
+    model = lambda t: Model(w=jnp.ones(3, jnp.float32), table=_Wrapped(np.asarray(t, np.float32)))
+    text = exported.key_text(fun, "model-v1", (model([1, 2]), x))
+    assert " at 0x" not in text and "ndarray(float32, (2,)" in text
+    assert text == exported.key_text(fun, "model-v1", (model([1, 2]), x))
+    assert text != exported.key_text(fun, "model-v1", (model([1, 3]), x))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # no "object address" warning
+        program = exported.cached(fun, "model-v1", model([1, 2]), x, folder=str(tmp_path))
+    assert isinstance(program, exported.Cached)
+    np.testing.assert_array_equal(program(model([1, 2]), x), fun(model([1, 2]), x))
+    exported._MEMO.clear()
+    assert exported.cached(fun, "model-v1", model([1, 2]), x, folder=str(tmp_path)).status == "hit"
+    exported.cached(fun, "model-v1", model([1, 3]), x, folder=str(tmp_path))
+    assert sum(n.endswith(".jaxexport") for n in os.listdir(tmp_path)) == 2
+
+
 def test_disabled_cache_does_nothing(tmp_path, fresh):
     for off in ("off", None, "OFF"):
         assert exported.cached(FUN, "pair-v1", *_args(), folder=off) is FUN

@@ -9,8 +9,9 @@
       lanes K             jvs.geometry.lanes.householder_r_lanes of a 24 × K matrix as one straight-line
                           Triton kernel (one trial per thread; its size grows with K²)
       xla_null            jax.vmap of jvs.vision.nullspace.smallest_right_singular_vector (24 × 9)
-      ir                  the lines of Triton IR of the tile QR, the tile null vector and the lane
-                          kernel of the same null vector, lowered for CUDA (on any machine)
+      ir                  the lines of Triton IR of the tile QR, the tile null vector, the lane
+                          kernel of the same null vector and the tile Gram eigenvector, lowered for
+                          CUDA (on any machine)
       null BLK WARPS      the whole null vector in one tile kernel (jvs.geometry.tiles), step for step
                           the reference: the QR above, back substitution, 8 squarings of X Xᵀ, the
                           last step and the sign, every loop a lax.fori_loop over the tile
@@ -18,6 +19,12 @@
                           on the loop's 18 × 9 designs (six vanishing points)
       gram BLK WARPS      the same in one tile kernel (jvs.geometry.tiles.gram_smallest_eigvec): the
                           Gram, the shifted Gauss–Jordan inverse, 5 squarings, the largest column
+      triton [LIMIT]      every kernel above (the tile QR, the tile null vector at BLK 8, 16, 32, the
+                          tile Gram eigenvector at 16, 32, the lane null vector and the lane Gram
+                          eigenvector) lowered for CUDA and compiled by the `triton` package's own
+                          compiler to an sm_90a cubin, on any machine (pip install triton; no GPU):
+                          Triton's compile time (its cache off), PTX lines, registers and spills
+                          (ptxas -v), each compile in its own process under LIMIT seconds (default 300)
 
 Each prints the time to lower, to compile, the first call and the fastest of 5 calls at batch
 262,144 (1024 on a CPU, where the tile modes run in Pallas' interpreter), with the device and
@@ -91,8 +98,9 @@ def _lanes_r(d: jax.Array, k: int) -> jax.Array:
 
 
 def ir_lines() -> None:
-    """Print the lines of Triton IR of the tile QR, the tile null vector and the lane kernel of the
-    same null vector (``pallas_call(debug=True)``'s print when lowered for CUDA; any machine)."""
+    """Print the lines of Triton IR of the tile QR, the tile null vector, the lane kernel of the
+    same null vector and the tile Gram eigenvector (``pallas_call(debug=True)``'s print when
+    lowered for CUDA; any machine)."""
     import contextlib
     import io
 
@@ -113,6 +121,7 @@ def ir_lines() -> None:
             ("tile QR", householder_r_tile),
             ("tile null vector", lambda d: tiles.smallest_right_singular_vector(d, 8)),
             ("lane null vector", lane_null),
+            ("tile Gram eigenvector", lambda d: tiles.gram_smallest_eigvec(d[:, :GRAM_ROWS], 5, 3e-7)),
         ):
             out = io.StringIO()
             with contextlib.redirect_stdout(out):
@@ -124,14 +133,132 @@ def ir_lines() -> None:
         pallas.pallas_call = plain
 
 
+def _triton_ir(fn, shape) -> str:
+    """The Triton IR (text) of the one Pallas kernel ``fn`` lowers to for CUDA, from the
+    bytecode that Pallas stores in the custom call's ``ir`` attribute."""
+    from jax._src.interpreters import mlir
+    from jax._src.lib.mlir import ir
+    from jax._src.lib.triton import dialect as tt_dialect
+
+    lowered = jax.jit(fn).trace(jnp.zeros(shape, jnp.float32)).lower(lowering_platforms=("cuda",))
+    calls = []
+
+    def walk(op):
+        for region in op.regions:
+            for block in region.blocks:
+                for child in block.operations:
+                    if child.operation.name == "stablehlo.custom_call" and "mhlo.backend_config" in child.attributes:
+                        calls.append(child)
+                    walk(child.operation)
+
+    walk(lowered.compiler_ir("stablehlo").operation)
+    (call,) = calls
+    data = ir.StringAttr(ir.DictAttr(call.attributes["mhlo.backend_config"])["ir"]).value_bytes
+    ctx = mlir.make_ir_context()
+    tt_dialect.register_dialect(ctx)
+    with ctx:
+        return ir.Module.parse(data).operation.get_asm(enable_debug_info=False)
+
+
+#: compiles one .ttir file with the triton package (argv: path, warps) and runs ptxas -v on its PTX
+_TRITON_COMPILE = r"""
+import os, subprocess, sys, time
+import triton
+from triton.backends.compiler import GPUTarget
+path, warps = sys.argv[1], int(sys.argv[2])
+t = time.perf_counter()
+k = triton.compile(path, target=GPUTarget("cuda", 90, 32), options={"num_warps": warps, "num_stages": 1})
+dt = time.perf_counter() - t
+ptx = k.asm["ptx"]
+with open(path + ".ptx", "w") as f:
+    f.write(ptx)
+info = "ptxas -v failed"
+bin_dir = os.path.join(os.path.dirname(triton.__file__), "backends", "nvidia", "bin")
+for exe in ("ptxas-blackwell", "ptxas"):  # the newest first: the PTX may be newer than the older one reads
+    r = subprocess.run([os.path.join(bin_dir, exe), "-arch=sm_90a", "-v", path + ".ptx", "-o", os.devnull],
+                       capture_output=True, text=True)
+    if r.returncode == 0:
+        used = [l.split("info")[-1].strip(" :") for l in r.stderr.splitlines() if "Used" in l]
+        spill = [l.strip() for l in r.stderr.splitlines() if "spill" in l]
+        info = "; ".join(used + spill)
+        break
+print(f"compile {dt:.1f} s, {len(ptx.splitlines())} lines of PTX, {info} [triton {triton.__version__}]")
+"""
+
+
+def triton_compiles(limit_s: float) -> None:
+    """Print Triton's compile time, registers and spills of every kernel (the ``triton`` mode)."""
+    import os
+    import subprocess
+    import tempfile
+
+    from jvs.geometry import lanes
+
+    def lane(n_rows, algorithm):
+        def fn(d):
+            d = d[:, :n_rows]
+            return lanes.batched(
+                lambda flat: algorithm(lanes.unflatten(flat, (n_rows, COLS))),
+                d.reshape(d.shape[0], n_rows * COLS),
+                COLS,
+                interpret=False,
+            )
+
+        return fn
+
+    lane_null = lane(ROWS, lambda m: lanes.smallest_right_singular_vector_lanes(m, 8, 1.19e-7))
+    lane_gram = lane(GRAM_ROWS, lambda m: lanes.smallest_eigvec_psd_lanes(lanes.gram_lanes(m), 5, 3e-7))
+    cases = [
+        ("tile QR, BLK 16", lambda d: householder_r_tile(d, 16), 4),
+        *[
+            (
+                f"tile null vector, BLK {b}",
+                functools.partial(tiles.smallest_right_singular_vector, squarings=8, blk=b),
+                w,
+            )
+            for b, w in ((8, 4), (16, 4), (32, 8))
+        ],
+        *[
+            (
+                f"tile Gram eigenvector, BLK {b}",
+                lambda d, b=b: tiles.gram_smallest_eigvec(d[:, :GRAM_ROWS], 5, 3e-7, b),
+                w,
+            )
+            for b, w in ((16, 4), (32, 8))
+        ],
+        (f"lane null vector, {lanes.BLOCK} per program", lane_null, lanes.BLOCK // 32),
+        (f"lane Gram eigenvector, {lanes.BLOCK} per program", lane_gram, lanes.BLOCK // 32),
+    ]
+    with tempfile.TemporaryDirectory() as tmp:
+        for i, (name, fn, warps) in enumerate(cases):
+            path = os.path.join(tmp, f"k{i}.ttir")
+            with open(path, "w") as f:
+                f.write(_triton_ir(fn, (1024, ROWS, COLS)))
+            try:
+                env = dict(os.environ, TRITON_CACHE_DIR=os.path.join(tmp, f"cache{i}"), TRITON_DEFAULT_FP_FUSION="1")
+                r = subprocess.run(
+                    [sys.executable, "-c", _TRITON_COMPILE, path, str(warps)],
+                    env=env,
+                    capture_output=True,
+                    text=True,
+                    timeout=limit_s,
+                )
+                what = r.stdout.strip() if r.returncode == 0 else f"failed: {r.stderr.strip().splitlines()[-1:]}"
+            except subprocess.TimeoutExpired:
+                what = f"not compiled within {limit_s:.0f} s"
+            print(f"{name} ({warps} warps): {what}", flush=True)
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("mode", choices=("xla", "tile", "lanes", "xla_null", "null", "xla_gram", "gram", "ir"))
-    p.add_argument("args", type=int, nargs="*", help="BLK WARPS (tile, null, gram) or K (lanes)")
+    p.add_argument("mode", choices=("xla", "tile", "lanes", "xla_null", "null", "xla_gram", "gram", "ir", "triton"))
+    p.add_argument("args", type=int, nargs="*", help="BLK WARPS (tile, null, gram), K (lanes) or LIMIT (triton)")
     parsed = p.parse_args()
     mode, args = parsed.mode, parsed.args
     if mode == "ir":
         return ir_lines()
+    if mode == "triton":
+        return triton_compiles(args[0] if args else 300)
     gpu = jax.default_backend() == "gpu"
     batch = 262144 if gpu else 1024
     k = args[0] if mode == "lanes" and args else COLS

@@ -50,6 +50,7 @@ from collections.abc import Callable, Hashable
 from typing import Any
 
 import jax
+import numpy as np
 
 #: the file format; part of every key, so a change of format reads no old file
 FORMAT = 1
@@ -182,6 +183,32 @@ def _environment() -> dict:
     )
 
 
+def _static_text(x) -> str:
+    """A pytree node's static data as text that is the same from process to process: NumPy
+    arrays (bare, or wrapped as MJX models keep them, in an ``array`` attribute) by dtype, shape
+    and the SHA-256 of their bytes, containers item by item, anything else by ``repr``."""
+    array = x if isinstance(x, np.ndarray) else getattr(x, "array", None)
+    if isinstance(array, np.ndarray):
+        digest = hashlib.sha256(np.ascontiguousarray(array).tobytes()).hexdigest()[:16]
+        return f"ndarray({array.dtype}, {array.shape}, {digest})"
+    if isinstance(x, (tuple, list)):
+        return f"{type(x).__name__}({', '.join(map(_static_text, x))})"
+    if isinstance(x, dict):
+        return f"dict({', '.join(f'{k!r}: {_static_text(v)}' for k, v in x.items())})"
+    return repr(x)
+
+
+def tree_text(treedef) -> str:
+    """``treedef`` as text that names every node's type and static data (:func:`_static_text`):
+    ``str(treedef)`` prints an MJX model's static arrays by their object addresses."""
+    data = treedef.node_data()
+    if data is None:
+        return "*"
+    node_type, static = data
+    children = ", ".join(tree_text(c) for c in treedef.children())
+    return f"{node_type.__module__}.{node_type.__qualname__}[{_static_text(static)}]({children})"
+
+
 def key_text(fun: Callable, key: Hashable, args: tuple) -> str:
     """The text whose SHA-256 names ``fun``'s file for ``args`` (JSON; :func:`file_key`)."""
     leaves, treedef = jax.tree.flatten(args)
@@ -190,7 +217,7 @@ def key_text(fun: Callable, key: Hashable, args: tuple) -> str:
             format=FORMAT,
             key=key if isinstance(key, str) else repr(key),
             function=f"{getattr(fun, '__module__', '')}.{getattr(fun, '__qualname__', type(fun).__qualname__)}",
-            tree=str(treedef),
+            tree=tree_text(treedef),
             avals=[_aval(x) for x in leaves],
             environment=_environment(),
         ),
