@@ -151,13 +151,15 @@ def _triton_ir(fn, shape) -> str:
                         calls.append(child)
                     walk(child.operation)
 
-    walk(lowered.compiler_ir("stablehlo").operation)
+    module = lowered.compiler_ir("stablehlo")
+    assert module is not None
+    walk(module.operation)
     (call,) = calls
     data = ir.StringAttr(ir.DictAttr(call.attributes["mhlo.backend_config"])["ir"]).value_bytes
     ctx = mlir.make_ir_context()
     tt_dialect.register_dialect(ctx)
     with ctx:
-        return ir.Module.parse(data).operation.get_asm(enable_debug_info=False)
+        return str(ir.Module.parse(data).operation.get_asm(enable_debug_info=False))
 
 
 #: compiles one .ttir file with the triton package (argv: path, warps) and runs ptxas -v on its PTX
