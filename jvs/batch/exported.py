@@ -12,8 +12,9 @@ exported StableHLO is the program ``fun`` lowers to, compiled by the same XLA.
 
 The file's name is the SHA-256 of everything that can change the program (:func:`file_key`): the
 caller's ``key`` (the static configuration the function closes over, e.g. the ``repr`` of a
-frozen config dataclass), the function's name, the arguments' pytree structure and avals (shape,
-dtype, weak type, sharding), the JAX, jaxlib and Python versions, the backend (platform, device
+frozen config dataclass), the function's name, the arguments' pytree structure (every node's
+type and static data, NumPy arrays among it by their bytes' hash: :func:`tree_text`) and avals
+(shape, dtype, weak type, sharding), the JAX, jaxlib and Python versions, the backend (platform, device
 kind and count, process count), the JAX settings that change tracing (``jax_enable_x64``, the
 default matmul precision, promotion rules, the PRNG) and whether :func:`jvs.runtime.unroll_threefry`
 is in force, and a hash of every file of the jvs package (:func:`source_hash`), so an edited jvs
