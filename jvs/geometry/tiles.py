@@ -1,4 +1,4 @@
-"""The null vector of a small matrix as one GPU kernel per tile of examples, its loops kept as loops.
+"""Null vectors of small matrices as one GPU kernel per tile of examples, their loops kept as loops.
 
 :mod:`jvs.geometry.lanes` writes the algorithms entry by entry, one example per GPU thread; the
 program is straight-line code that grows with the matrix (about 17,000 lines of Triton IR for the
@@ -12,8 +12,12 @@ index a value by a traced index, so a row or column is a masked sum over the til
 :func:`smallest_right_singular_vector` computes what
 :func:`jvs.vision.nullspace.smallest_right_singular_vector` computes, step for step (D/‖D‖_F,
 Householder R, ``X = R⁻¹`` with its pivot guard, X/‖X‖_F, ``B = X Xᵀ`` squared ``squarings``
-times, B's largest column, one more step through X Xᵀ, the sign), to rounding. It runs behind that
-function's ``jax.vmap`` where :func:`jvs.geometry.lanes.kernels_on` names ``null_vector_tile``.
+times, B's largest column, one more step through X Xᵀ, the sign), to rounding. It runs behind
+that function's ``jax.vmap`` where :func:`jvs.geometry.lanes.kernels_on` names
+``null_vector_tile``; :func:`gram_smallest_eigvec`, H∞'s DLT eigenvector, behind
+:func:`jvs.geometry.lanes.gram_smallest_eigvec`'s where it names ``gram_eigvec_tile``; its
+products are of symmetric matrices, sums of outer products of one column with itself
+(:func:`gram_of_columns`).
 
 References: G. H. Golub, C. F. Van Loan, *Matrix Computations* §5.1 (Householder), §7.6
 (inverse iteration).
@@ -45,6 +49,18 @@ def _row(m, i, ri):
 def _col(m, j, ci):
     """Column ``j`` of tile ``m`` as (R, 1, BLK)."""
     return jnp.sum(jnp.where(ci == j, m, 0.0), axis=1, keepdims=True)
+
+
+def gram_of_columns(p, k, ci):
+    """``P Pᵀ`` of a tile ``p`` (C, C, BLK) whose first k columns are set: one outer product of
+    column l with itself per step, so one masked sum per step (for a symmetric P, ``P P``)."""
+    cols = p.shape[0]
+
+    def add(l, acc):
+        col = _col(p, l, ci)  # (C, 1, BLK)
+        return acc + col * col.reshape(1, cols, -1)
+
+    return jax.lax.fori_loop(0, k, add, jnp.zeros_like(p))
 
 
 def reflect(j, a, ri, ci):
@@ -86,7 +102,9 @@ def _null_vector_kernel(a_ref, o_ref, *, k: int, reflectors: int, squarings: int
 
     x = _unit(jax.lax.fori_loop(0, k, back, jnp.zeros_like(r)), (0, 1))
 
-    def product(p, q):  # P Q, one outer product of P's column l and Q's row l per step
+    # P Q as one outer product of P's column l and Q's row l per step. (gram_of_columns, one
+    # masked sum a step, makes Triton 3.9 spill 24-36 kB a program here: BENCHMARKS.md, "Tile kernels")
+    def product(p, q):
         return jax.lax.fori_loop(0, k, lambda l, acc: acc + _col(p, l, ci) * _row(q, l, ri), jnp.zeros_like(p))
 
     def square(_, b):  # B ← (B / tr B)² (linalg.squared_normalised)
@@ -133,9 +151,9 @@ def _gram_eigvec_kernel(a_ref, o_ref, *, n_rows: int, k: int, squarings: int, sh
     b = jax.lax.fori_loop(0, k, eliminate, g)
     b = 0.5 * (b + jnp.transpose(b, (1, 0, 2)))
 
-    def square(_, b):  # B ← (B / tr B)² (linalg.squared_normalised)
+    def square(_, b):  # B ← (B / tr B)² (linalg.squared_normalised), B symmetric: B B = B Bᵀ
         b = linalg.safe_div(b, jnp.sum(jnp.where(ri == ci, b, 0.0), axis=(0, 1), keepdims=True))
-        return jax.lax.fori_loop(0, k, lambda l, acc: acc + _col(b, l, ci) * _row(b, l, ri), jnp.zeros_like(b))
+        return gram_of_columns(b, k, ci)
 
     b = jax.lax.fori_loop(0, squarings, square, b)
     big = jnp.argmax(jnp.sum(b * b, axis=0, keepdims=True), axis=1, keepdims=True).astype(jnp.int32)
