@@ -400,3 +400,15 @@ def test_grad_through_kinematic_arm_loop(kin, scene):
 
     g = np.asarray(jax.jit(jax.grad(loss))(trial.calibration.a_est))
     assert np.all(np.isfinite(g)) and np.max(np.abs(g)) > 0
+
+
+def test_mjx_arm_has_a_stable_program_key(mjx_arm):
+    """The MJX arm's pytree holds the model's static arrays; the stored-program key names them by
+    content (``jvs.batch.exported.tree_text``), so a traced program of the MJX plant is stored:
+    no object address in the key, and a second plant of the same model gives the same text."""
+    from jvs.batch import exported
+
+    text = exported.tree_text(jax.tree.structure(mjx_arm))
+    assert " at 0x" not in text and "ndarray(" in text
+    other = mjx_arm_mod.make_mjx_arm(GOAL, control_dt=0.01, timestep=0.01)
+    assert exported.tree_text(jax.tree.structure(other)) == text
