@@ -178,6 +178,26 @@ def triton_params(num_warps: int, interpret: bool) -> dict:
     return {"compiler_params": pl_triton.CompilerParams(num_warps=num_warps, num_stages=1)}
 
 
+def _per_tile(kernel, d: jax.Array, blk: int, num_warps: int, interpret: bool) -> jax.Array:
+    """``kernel`` (an (R, C, BLK) tile in, a (C, BLK) vector per example out) over the batch ``d``
+    (B, N, k) as one Pallas call, one program per ``blk`` examples; (B, k)."""
+    from jax.experimental import pallas as pl  # noqa: PLC0415 (Pallas only where a kernel runs)
+
+    b, _, k = d.shape
+    tile = to_tile(d, blk)
+    rows, cols, bp = tile.shape
+    out = pl.pallas_call(
+        kernel,
+        out_shape=jax.ShapeDtypeStruct((cols, bp), d.dtype),
+        grid=(bp // blk,),
+        in_specs=[pl.BlockSpec((rows, cols, blk), lambda i: (0, 0, i))],
+        out_specs=pl.BlockSpec((cols, blk), lambda i: (0, i)),
+        interpret=interpret,
+        **triton_params(num_warps, interpret),
+    )(tile)
+    return out[:k, :b].T
+
+
 def smallest_right_singular_vector(
     d: jax.Array, squarings: int, blk: int = BLOCK, num_warps: int = WARPS, interpret: bool = False
 ) -> jax.Array:
@@ -190,11 +210,7 @@ def smallest_right_singular_vector(
       blk: examples per Pallas program (a power of two); num_warps: its warps.
       interpret: run through Pallas' interpreter (any backend: tests).
     """
-    from jax.experimental import pallas as pl  # noqa: PLC0415 (Pallas only where a kernel runs)
-
-    b, n, k = d.shape
-    tile = to_tile(d, blk)
-    rows, cols, bp = tile.shape
+    _, n, k = d.shape
     kernel = functools.partial(
         _null_vector_kernel,
         k=k,
@@ -202,16 +218,7 @@ def smallest_right_singular_vector(
         squarings=squarings,
         eps=float(jnp.finfo(d.dtype).eps),
     )
-    out = pl.pallas_call(
-        kernel,
-        out_shape=jax.ShapeDtypeStruct((cols, bp), d.dtype),
-        grid=(bp // blk,),
-        in_specs=[pl.BlockSpec((rows, cols, blk), lambda i: (0, 0, i))],
-        out_specs=pl.BlockSpec((cols, blk), lambda i: (0, i)),
-        interpret=interpret,
-        **triton_params(num_warps, interpret),
-    )(tile)
-    return out[:k, :b].T
+    return _per_tile(kernel, d, blk, num_warps, interpret)
 
 
 def gram_smallest_eigvec(
@@ -228,19 +235,6 @@ def gram_smallest_eigvec(
       blk: examples per Pallas program (a power of two); num_warps: its warps.
       interpret: run through Pallas' interpreter (any backend: tests).
     """
-    from jax.experimental import pallas as pl  # noqa: PLC0415 (Pallas only where a kernel runs)
-
-    b, n, k = d.shape
-    tile = to_tile(d, blk)
-    rows, cols, bp = tile.shape
+    _, n, k = d.shape
     kernel = functools.partial(_gram_eigvec_kernel, n_rows=n, k=k, squarings=squarings, shift=shift)
-    out = pl.pallas_call(
-        kernel,
-        out_shape=jax.ShapeDtypeStruct((cols, bp), d.dtype),
-        grid=(bp // blk,),
-        in_specs=[pl.BlockSpec((rows, cols, blk), lambda i: (0, 0, i))],
-        out_specs=pl.BlockSpec((cols, blk), lambda i: (0, i)),
-        interpret=interpret,
-        **triton_params(num_warps, interpret),
-    )(tile)
-    return out[:k, :b].T
+    return _per_tile(kernel, d, blk, num_warps, interpret)
