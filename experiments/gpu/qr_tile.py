@@ -97,42 +97,6 @@ def _lanes_r(d: jax.Array, k: int) -> jax.Array:
     return out.reshape(d.shape[0], k, k)
 
 
-def ir_lines() -> None:
-    """Print the lines of Triton IR of the tile QR, the tile null vector, the lane kernel of the
-    same null vector and the tile Gram eigenvector (``pallas_call(debug=True)``'s print when
-    lowered for CUDA; any machine)."""
-    import contextlib
-    import io
-
-    from jax.experimental import pallas
-
-    from jvs.geometry import lanes
-
-    def lane_null(d):
-        def fn(flat):
-            return lanes.smallest_right_singular_vector_lanes(lanes.unflatten(flat, (ROWS, COLS)), 8, 1.19e-7)
-
-        return lanes.batched(fn, d.reshape(d.shape[0], ROWS * COLS), COLS, interpret=False)
-
-    plain = pallas.pallas_call
-    pallas.pallas_call = functools.partial(plain, debug=True)
-    try:
-        for name, fn in (
-            ("tile QR", householder_r_tile),
-            ("tile null vector", lambda d: tiles.smallest_right_singular_vector(d, 8)),
-            ("lane null vector", lane_null),
-            ("tile Gram eigenvector", lambda d: tiles.gram_smallest_eigvec(d[:, :GRAM_ROWS], 5, 3e-7)),
-        ):
-            out = io.StringIO()
-            with contextlib.redirect_stdout(out):
-                jax.jit(fn).trace(jnp.zeros((1024, ROWS, COLS), jnp.float32)).lower(lowering_platforms=("cuda",))
-            ir = out.getvalue()
-            ir = ir[ir.find("module") :]
-            print(f"{name}: {len(ir.splitlines())} lines of Triton IR, {ir.count('scf.for')} loops", flush=True)
-    finally:
-        pallas.pallas_call = plain
-
-
 def _triton_ir(fn, shape) -> str:
     """The Triton IR (text) of the one Pallas kernel ``fn`` lowers to for CUDA, from the
     bytecode that Pallas stores in the custom call's ``ir`` attribute."""
@@ -160,6 +124,43 @@ def _triton_ir(fn, shape) -> str:
     tt_dialect.register_dialect(ctx)
     with ctx:
         return str(ir.Module.parse(data).operation.get_asm(enable_debug_info=False))
+
+
+def _lane_kernel(n_rows: int, algorithm):
+    """A (B, 24, 9) batch's first ``n_rows`` rows through ``algorithm`` (an (n_rows, 9) matrix of
+    lanes → 9 lanes) as one straight-line lane kernel (:func:`jvs.geometry.lanes.batched`)."""
+    from jvs.geometry import lanes
+
+    def fn(d):
+        d = d[:, :n_rows]
+        return lanes.batched(
+            lambda flat: algorithm(lanes.unflatten(flat, (n_rows, COLS))),
+            d.reshape(d.shape[0], n_rows * COLS),
+            COLS,
+            interpret=False,
+        )
+
+    return fn
+
+
+def _lane_null(m):
+    from jvs.geometry import lanes
+
+    return lanes.smallest_right_singular_vector_lanes(m, 8, 1.19e-7)
+
+
+def ir_lines() -> None:
+    """Print the lines of Triton IR (:func:`_triton_ir`) of the tile QR, the tile null vector,
+    the lane kernel of the same null vector and the tile Gram eigenvector, lowered for CUDA
+    (any machine)."""
+    for name, fn in (
+        ("tile QR", householder_r_tile),
+        ("tile null vector", lambda d: tiles.smallest_right_singular_vector(d, 8)),
+        ("lane null vector", _lane_kernel(ROWS, _lane_null)),
+        ("tile Gram eigenvector", lambda d: tiles.gram_smallest_eigvec(d[:, :GRAM_ROWS], 5, 3e-7)),
+    ):
+        ir = _triton_ir(fn, (1024, ROWS, COLS))
+        print(f"{name}: {len(ir.splitlines())} lines of Triton IR, {ir.count('scf.for')} loops", flush=True)
 
 
 #: compiles one .ttir file with the triton package (argv: path, warps) and runs ptxas -v on its PTX
@@ -196,20 +197,7 @@ def triton_compiles(limit_s: float) -> None:
 
     from jvs.geometry import lanes
 
-    def lane(n_rows, algorithm):
-        def fn(d):
-            d = d[:, :n_rows]
-            return lanes.batched(
-                lambda flat: algorithm(lanes.unflatten(flat, (n_rows, COLS))),
-                d.reshape(d.shape[0], n_rows * COLS),
-                COLS,
-                interpret=False,
-            )
-
-        return fn
-
-    lane_null = lane(ROWS, lambda m: lanes.smallest_right_singular_vector_lanes(m, 8, 1.19e-7))
-    lane_gram = lane(GRAM_ROWS, lambda m: lanes.smallest_eigvec_psd_lanes(lanes.gram_lanes(m), 5, 3e-7))
+    lane_gram = _lane_kernel(GRAM_ROWS, lambda m: lanes.smallest_eigvec_psd_lanes(lanes.gram_lanes(m), 5, 3e-7))
     cases = [
         ("tile QR, BLK 16", lambda d: householder_r_tile(d, 16), 4),
         *[
@@ -228,7 +216,7 @@ def triton_compiles(limit_s: float) -> None:
             )
             for b, w in ((16, 4), (32, 8))
         ],
-        (f"lane null vector, {lanes.BLOCK} per program", lane_null, lanes.BLOCK // 32),
+        (f"lane null vector, {lanes.BLOCK} per program", _lane_kernel(ROWS, _lane_null), lanes.BLOCK // 32),
         (f"lane Gram eigenvector, {lanes.BLOCK} per program", lane_gram, lanes.BLOCK // 32),
     ]
     with tempfile.TemporaryDirectory() as tmp:

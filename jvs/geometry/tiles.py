@@ -1,12 +1,12 @@
 """Null vectors of small matrices as one GPU kernel per tile of examples, their loops kept as loops.
 
 :mod:`jvs.geometry.lanes` writes the algorithms entry by entry, one example per GPU thread; the
-program is straight-line code that grows with the matrix (about 17,000 lines of Triton IR for the
+program is straight-line code that grows with the matrix (about 16,000 lines of Triton IR for the
 eight-point F's 24 × 9 null vector) and Triton compiles it for minutes (BENCHMARKS.md, "Lane
 kernels"). Here a Pallas (Triton) program holds a tile of BLK examples with the batch as its
 *last* axis — an (N, k) matrix zero-padded to ``(R, C, BLK)``, R and C powers of two — and every
 loop of the algorithm is a ``lax.fori_loop`` whose carry is the tile, so the program's size does
-not grow with N or k (1332 lines for 24 × 9, BENCHMARKS.md, "Tile kernels"). Triton cannot
+not grow with N or k (669 lines for 24 × 9, BENCHMARKS.md, "Tile kernels"). Triton cannot
 index a value by a traced index, so a row or column is a masked sum over the tile.
 
 :func:`smallest_right_singular_vector` computes what
