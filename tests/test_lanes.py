@@ -165,3 +165,29 @@ def test_tile_kernel_is_the_gram_eigenvector(monkeypatch):
     ref = np.asarray(jax.vmap(lambda m: linalg.smallest_eigvec_psd(linalg.gram(m)))(x))
     np.testing.assert_allclose(np.asarray(jax.jit(fn)(x)), ref, rtol=0, atol=2e-6)
     lanes._gram_eigvec_tile_kernel.cache_clear()
+
+
+def test_the_loop_with_both_tile_kernels_is_the_xla_loop(monkeypatch):
+    """The kinematic closed loop with the eight-point F's and H∞'s tile kernels on (Pallas'
+    interpreter) ends where the XLA loop ends: final translation errors equal to float32
+    rounding through the loop. The kernel run has 7 trials and the reference the same trials and
+    two more, so neither reads the other's traced program."""
+    from jvs import loop
+    from jvs.app import config as cfgmod
+    from jvs.app import factory, paper
+
+    # the loop of BENCHMARKS.md's kinematic row (every trial steps to the horizon), 5 steps
+    loop_section = dict(stop=dict(kind="never"), horizon=dict(max_steps=5), rollout=dict(kind="early_exit"))
+    setup = factory.build(cfgmod.from_dict(dict(plant=dict(kind="kinematic"), loop=loop_section)), jnp.float32)
+    plant, scene, cfg = setup.plant, setup.scene, setup.loop
+    trials = paper.trials_for(paper.SETS[0], 9, 0, setup.gains, 0.1, dtype=jnp.float32)
+    first7 = jax.tree.map(lambda x: x[:7], trials)
+    run = lambda tr: loop.run_batch(plant, scene, tr, cfg).trans_err_mm  # noqa: E731
+    monkeypatch.setattr(lanes, "KERNELS", frozenset({"null_vector_tile", "gram_eigvec_tile"}))
+    monkeypatch.setattr(lanes, "INTERPRET", True)
+    assert str(jax.make_jaxpr(run)(first7)).count("pallas_call") == 2
+    out = np.asarray(jax.jit(run)(first7))
+    monkeypatch.setattr(lanes, "KERNELS", frozenset())
+    ref = np.asarray(jax.jit(run)(trials))[:7]
+    assert np.all(np.isfinite(out)) and np.median(ref) > 1.0
+    np.testing.assert_allclose(out, ref, rtol=0, atol=2e-3)
